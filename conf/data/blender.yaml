@@ -1,0 +1,17 @@
+# A Blender-format scene dir (transforms_{train,val,test}.json + RGBA PNGs), e.g. the NeRF synthetic lego:
+#   python train.py data=blender data.root=/path/to/lego data.resolution=100
+_target_: nerf_lab.data.datamodule.NeRFDataModule
+root: ???
+scene: null
+cache_dir: ${paths.cache_dir}/scenes
+resolution: 100           # working width in pixels; the focal length is scaled to match
+background: [1.0, 1.0, 1.0]
+near: 2.0                 # the NeRF paper's bounds for the Blender scenes
+far: 6.0
+batch_size: 1024
+batch_mode: rays
+patch_size: 32
+n_patches: 1
+val_views: 4
+test_views: 25
+seed: ${seed}

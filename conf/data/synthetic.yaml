@@ -1,0 +1,16 @@
+# A scene of the built-in simulator (conf/scene/<name>.yaml), generated once into the cache dir.
+_target_: nerf_lab.data.datamodule.NeRFDataModule
+scene: default
+root: null
+cache_dir: ${paths.cache_dir}/scenes
+resolution: null          # keep the simulator's resolution
+background: [1.0, 1.0, 1.0]
+near: 2.5
+far: 5.5
+batch_size: 1024
+batch_mode: rays
+patch_size: 32
+n_patches: 1
+val_views: null
+test_views: null
+seed: ${seed}

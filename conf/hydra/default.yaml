@@ -1,0 +1,9 @@
+# Run dirs: runs/<timestamp>/, sweeps: multiruns/<timestamp>/<job number>/. The microseconds keep two
+# runs started in the same second from sharing a dir.
+run:
+  dir: runs/${now:%Y-%m-%d_%H-%M-%S_%f}
+sweep:
+  dir: multiruns/${now:%Y-%m-%d_%H-%M-%S_%f}
+  subdir: ${hydra.job.num}
+job:
+  chdir: false

@@ -1,0 +1,1 @@
+_target_: nerf_lab.losses.MSELoss

@@ -1,0 +1,15 @@
+# The NeRF paper's model: 8x256 MLP, skip at layer 4, 10/4 frequencies, view directions, 64+128 samples.
+field:
+  _target_: nerf_lab.fields.NeRFField
+  depth: 8
+  width: 256
+  skips: [4]
+  pos_freqs: 10
+  dir_freqs: 4
+  use_viewdirs: true
+  density_activation: relu
+  density_bias: 0.0
+n_coarse: 64
+n_fine: 128
+lr: 5.0e-4
+micro_batch: 128

@@ -1,0 +1,15 @@
+# A small model: 2 layers x 128, no skip.
+field:
+  _target_: nerf_lab.fields.NeRFField
+  depth: 2
+  width: 128
+  skips: []
+  pos_freqs: 10
+  dir_freqs: 4
+  use_viewdirs: true
+  density_activation: relu
+  density_bias: 0.0
+n_coarse: 32
+n_fine: 32
+lr: 2.0e-3
+micro_batch: 256

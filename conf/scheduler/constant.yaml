@@ -1,0 +1,2 @@
+# No schedule: the lr stays where the optimiser starts.
+null

@@ -1,0 +1,46 @@
+# The recipe of one training run. Groups are swapped from the command line (`model=small loss=huber`);
+# the order of the defaults list decides who overrides whom: experiment and debug patch everything above.
+defaults:
+  - _self_
+  - data: synthetic
+  - model: fast
+  - loss: mse
+  - scheduler: exponential
+  - trainer: default
+  - callbacks: default
+  - logger: csv
+  - paths: default
+  - hydra: default
+  - experiment: null
+  - debug: null
+
+task_name: train
+seed: 0
+# A previous run's checkpoint (e.g. runs/<stamp>/checkpoints/last.ckpt): the run resumes at its step with
+# that run's config; only value overrides (trainer.max_steps=...) given here are applied on top.
+ckpt_path: null
+
+optimizer:
+  _target_: torch.optim.Adam
+  _partial_: true
+  lr: ${model.lr}
+
+system:
+  _target_: nerf_lab.system.NeRFSystem
+  coarse_field: ${model.field}
+  fine_field: ${model.field}
+  loss: ${loss}
+  optimizer: ${optimizer}
+  scheduler: ${scheduler}
+  n_coarse: ${model.n_coarse}
+  n_fine: ${model.n_fine}
+  near: ${data.near}
+  far: ${data.far}
+  background: ${data.background}
+  loss_weights:
+    coarse: 1.0
+    fine: 1.0
+  micro_batch: ${model.micro_batch}
+  render_chunk: 4096
+  output_dir: ${paths.output_dir}
+  turntable_frames: 40

@@ -1,0 +1,12 @@
+_target_: lightning.pytorch.Trainer
+default_root_dir: ${paths.output_dir}
+max_steps: 3000
+accelerator: auto
+devices: 1
+precision: bf16-mixed
+check_val_every_n_epoch: null
+val_check_interval: 1000
+num_sanity_val_steps: 0
+log_every_n_steps: 25
+enable_model_summary: false
+deterministic: false

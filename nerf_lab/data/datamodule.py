@@ -1,0 +1,195 @@
+"""The LightningDataModule: posed images → shuffled ray batches (or pixel patches) for training, whole
+images for validation and test."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import lightning.pytorch as pl
+import torch
+from torch import Tensor
+from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler
+
+from nerf_lab.cameras import rays_from_pose, spherical_pose
+from nerf_lab.data.blender import ViewSet, load_split
+
+
+def view_rays(views: ViewSet) -> tuple[Tensor, Tensor]:
+    """Rays of every pixel of every view. Returns origins, directions: (n, H, W, 3)."""
+    pairs = [rays_from_pose(pose, views.height, views.width, views.focal) for pose in views.poses]
+    return torch.stack([o for o, _ in pairs]), torch.stack([d for _, d in pairs])
+
+
+class RayBatches(Dataset):
+    """Indexed by a *list* of ray indices (use with a BatchSampler): returns those rays as one batch."""
+
+    def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor) -> None:
+        self.origins, self.directions, self.rgb = origins.reshape(-1, 3), directions.reshape(-1, 3), rgb.reshape(-1, 3)
+
+    def __len__(self) -> int:
+        return self.rgb.shape[0]
+
+    def __getitem__(self, index: list[int]) -> dict[str, Tensor]:
+        idx = torch.as_tensor(index)
+        return {"origins": self.origins[idx], "directions": self.directions[idx], "rgb": self.rgb[idx]}
+
+
+class PatchBatches(Dataset):
+    """``n_patches`` random P×P pixel patches from random training views per item, for losses that need
+    image structure (SSIM). Item k of an epoch is drawn from a generator seeded by (seed, k), so a batch
+    is reproducible. Returned rays are laid out (n_patches * P * P) in row-major patch order."""
+
+    def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor, patch_size: int, n_patches: int,
+                 n_batches: int, seed: int = 0) -> None:
+        n, height, width, _ = rgb.shape
+        if patch_size > min(height, width):
+            raise ValueError(f"patch_size {patch_size} exceeds the image size {height}x{width}")
+        self.origins, self.directions, self.rgb = origins, directions, rgb
+        self.patch_size, self.n_patches, self.n_batches, self.seed = patch_size, n_patches, n_batches, seed
+        self.epoch = 0
+
+    def __len__(self) -> int:
+        return self.n_batches
+
+    def __getitem__(self, k: int) -> dict[str, Tensor]:
+        n, height, width, _ = self.rgb.shape
+        gen = torch.Generator().manual_seed(hash((self.seed, self.epoch, k)) % (2**63))
+        view = torch.randint(n, (self.n_patches,), generator=gen)
+        top = torch.randint(height - self.patch_size + 1, (self.n_patches,), generator=gen)
+        left = torch.randint(width - self.patch_size + 1, (self.n_patches,), generator=gen)
+        offs = torch.arange(self.patch_size)
+        rows = (top[:, None] + offs)[:, :, None].expand(-1, -1, self.patch_size)
+        cols = (left[:, None] + offs)[:, None, :].expand(-1, self.patch_size, -1)
+        v = view[:, None, None].expand_as(rows)
+        pick = lambda x: x[v, rows, cols].reshape(-1, x.shape[-1])  # noqa: E731
+        return {"origins": pick(self.origins), "directions": pick(self.directions), "rgb": pick(self.rgb),
+                "patch_size": self.patch_size}
+
+
+class ImageViews(Dataset):
+    """One whole view per item: rays (H, W, 3) and, when the split has images, rgb/alpha/depth."""
+
+    def __init__(self, views: ViewSet) -> None:
+        self.views = views
+        self.origins, self.directions = view_rays(views)
+
+    def __len__(self) -> int:
+        return self.origins.shape[0]
+
+    def __getitem__(self, i: int) -> dict[str, Tensor]:
+        item = {"origins": self.origins[i], "directions": self.directions[i], "index": i}
+        if self.views.images is not None:
+            item["rgb"], item["alpha"] = self.views.images[i], self.views.alphas[i]
+        if self.views.depths is not None:
+            item["depth"] = self.views.depths[i]
+        return item
+
+
+def _unbatched(batch):
+    return batch
+
+
+class NeRFDataModule(pl.LightningDataModule):
+    """Serves a Blender-format scene directory (``root``) or a simulated scene (``scene``, generated once
+    into ``cache_dir``).
+
+    Args:
+        batch_size: rays per optimiser step (``batch_mode='rays'``).
+        batch_mode: ``rays`` (shuffled over all pixels of all training views) or ``patches``
+            (``n_patches`` patches of ``patch_size``² pixels; ``batch_size`` is then ignored).
+        resolution: working image width in pixels (aspect kept); None keeps the files' size.
+    """
+
+    def __init__(
+        self,
+        root: str | None = None,
+        scene: str | None = None,
+        cache_dir: str = ".cache/scenes",
+        resolution: int | None = None,
+        background: tuple[float, float, float] = (1.0, 1.0, 1.0),
+        near: float = 2.0,
+        far: float = 6.0,
+        batch_size: int = 1024,
+        batch_mode: str = "rays",
+        patch_size: int = 32,
+        n_patches: int = 1,
+        val_views: int | None = None,
+        test_views: int | None = None,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        if (root is None) == (scene is None):
+            raise ValueError("give exactly one of data.root (a Blender-format dir) or data.scene (a simulated scene)")
+        if batch_mode not in ("rays", "patches"):
+            raise ValueError(f"data.batch_mode must be 'rays' or 'patches', got {batch_mode!r}")
+        self.root, self.scene, self.cache_dir = root, scene, cache_dir
+        self.resolution, self.background = resolution, tuple(float(c) for c in background)
+        self.near, self.far = float(near), float(far)
+        self.batch_size, self.batch_mode = batch_size, batch_mode
+        self.patch_size, self.n_patches = patch_size, n_patches
+        self.val_views, self.test_views, self.seed = val_views, test_views, seed
+        self.splits: dict[str, ViewSet] = {}
+
+    @property
+    def scene_dir(self) -> Path:
+        if self.root is not None:
+            return Path(self.root)
+        from nerf_lab.data.simulator import ensure_scene
+        from nerf_lab.data.scenes import load_scene_spec
+
+        return ensure_scene(load_scene_spec(self.scene), self.cache_dir)
+
+    def prepare_data(self) -> None:
+        self._dir = self.scene_dir  # generates a simulated scene once, before any process reads it
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.splits:
+            return
+        root = getattr(self, "_dir", None) or self.scene_dir
+        for split, limit in (("train", None), ("val", self.val_views), ("test", self.test_views)):
+            views = load_split(root, split, self.resolution, self.background)
+            if limit is not None:
+                views = _first(views, limit)
+            self.splits[split] = views
+        train = self.splits["train"]
+        self.train_origins, self.train_directions = view_rays(train)
+
+    @property
+    def train_views(self) -> ViewSet:
+        return self.splits["train"]
+
+    def train_dataloader(self) -> DataLoader:
+        images = self.train_views.images
+        if self.batch_mode == "patches":
+            n_rays = images.shape[0] * images.shape[1] * images.shape[2]
+            per_batch = self.n_patches * self.patch_size**2
+            dataset = PatchBatches(self.train_origins, self.train_directions, images, self.patch_size,
+                                   self.n_patches, max(1, n_rays // per_batch), self.seed)
+            return DataLoader(dataset, batch_size=None, shuffle=False, collate_fn=_unbatched)
+        dataset = RayBatches(self.train_origins, self.train_directions, images)
+        sampler = BatchSampler(RandomSampler(dataset), batch_size=self.batch_size, drop_last=True)
+        return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
+
+    def _image_loader(self, split: str) -> DataLoader:
+        return DataLoader(ImageViews(self.splits[split]), batch_size=None, collate_fn=_unbatched)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._image_loader("val")
+
+    def test_dataloader(self) -> DataLoader:
+        return self._image_loader("test")
+
+    def turntable_poses(self, n_frames: int) -> Tensor:
+        """An orbit at the test cameras' mean distance and elevation around the origin. (n_frames, 4, 4)."""
+        centres = self.splits["test"].poses[:, :3, 3].double()
+        radius = float(centres.norm(dim=-1).mean())
+        elevation = float(torch.asin((centres[:, 2] / centres.norm(dim=-1)).clamp(-1, 1)).mean())
+        return torch.stack([spherical_pose(2 * math.pi * k / n_frames, elevation, radius) for k in range(n_frames)])
+
+
+def _first(views: ViewSet, n: int) -> ViewSet:
+    cut = lambda x: None if x is None else x[:n]  # noqa: E731
+    return ViewSet(poses=views.poses[:n], height=views.height, width=views.width, focal=views.focal,
+                   images=cut(views.images), alphas=cut(views.alphas), depths=cut(views.depths),
+                   names=None if views.names is None else views.names[:n])

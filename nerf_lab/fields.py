@@ -1,0 +1,106 @@
+"""The NeRF radiance field: an MLP mapping (position, view direction) to (rgb, density)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from nerf_lab.encoding import FrequencyEncoding
+
+
+class NeRFField(nn.Module):
+    """The MLP of Mildenhall et al. (2020), fig. 7, with the layout taken from the constructor.
+
+    ``depth`` ReLU layers of ``width`` units; the encoded position is fed again at each layer in ``skips``
+    (as a second matmul into that layer rather than a concatenation, which is the same function without
+    the copy). Density is a linear head on the last trunk layer. With ``use_viewdirs`` the colour comes
+    from a ``width``-wide feature layer and the encoded direction through one ``width // 2`` ReLU layer;
+    the direction's part of that layer is computed once per ray and broadcast over the ray's samples.
+    Without it, colour is a linear head on the trunk.
+    """
+
+    def __init__(
+        self,
+        depth: int = 8,
+        width: int = 256,
+        skips: Sequence[int] = (4,),
+        pos_freqs: int = 10,
+        dir_freqs: int = 4,
+        use_viewdirs: bool = True,
+        density_activation: str = "relu",
+        density_bias: float = 0.0,
+    ) -> None:
+        super().__init__()
+        if depth < 1 or width < 1:
+            raise ValueError(f"depth and width must be >= 1, got depth={depth}, width={width}")
+        if any(not 0 < s < depth for s in skips):
+            raise ValueError(f"skips must lie in 1..{depth - 1}, got {list(skips)}")
+        if density_activation not in ("relu", "softplus"):
+            raise ValueError(f"density_activation must be 'relu' or 'softplus', got {density_activation!r}")
+        self.skips = frozenset(skips)
+        self.use_viewdirs = use_viewdirs
+        self.density_activation = density_activation
+        self.position_encoding = FrequencyEncoding(3, pos_freqs)
+        self.direction_encoding = FrequencyEncoding(3, dir_freqs)
+        pos_dim = self.position_encoding.out_dim
+        self.trunk = nn.ModuleList(
+            [nn.Linear(pos_dim, width)] + [nn.Linear(width, width) for _ in range(depth - 1)]
+        )
+        self.skip_inputs = nn.ModuleDict({str(s): nn.Linear(pos_dim, width, bias=False) for s in sorted(self.skips)})
+        self.density_head = nn.Linear(width, 1)
+        nn.init.constant_(self.density_head.bias, density_bias)
+        if use_viewdirs:
+            self.feature = nn.Linear(width, width)
+            self.view_feature = nn.Linear(width, width // 2)
+            self.view_direction = nn.Linear(self.direction_encoding.out_dim, width // 2, bias=False)
+            self.rgb_head = nn.Linear(width // 2, 3)
+        else:
+            self.rgb_head = nn.Linear(width, 3)
+
+    def _trunk(self, positions: Tensor) -> Tensor:
+        encoded = self.position_encoding(positions)
+        h = encoded
+        for i, layer in enumerate(self.trunk):
+            h = layer(h)
+            if i in self.skips:
+                h = h + self.skip_inputs[str(i)](encoded)
+            h = F.relu(h, inplace=True)
+        return h
+
+    def _density(self, h: Tensor) -> Tensor:
+        raw = self.density_head(h).squeeze(-1).float()
+        return F.relu(raw) if self.density_activation == "relu" else F.softplus(raw)
+
+    def density(self, positions: Tensor) -> Tensor:
+        """Density only (no colour head), as a hierarchical sampler needs at test time.
+
+        Args:
+            positions: (n_rays, n_samples, 3).
+
+        Returns:
+            sigma: (n_rays, n_samples), float32, >= 0.
+        """
+        return self._density(self._trunk(positions))
+
+    def forward(self, positions: Tensor, directions: Tensor) -> tuple[Tensor, Tensor]:
+        """Evaluate the field at every sample of every ray.
+
+        Args:
+            positions: (n_rays, n_samples, 3).
+            directions: (n_rays, 3) unit view directions, one per ray.
+
+        Returns:
+            rgb: (n_rays, n_samples, 3) in [0, 1], float32; sigma: (n_rays, n_samples), float32, >= 0.
+        """
+        assert positions.ndim == 3 and positions.shape[-1] == 3, f"positions: expected (R, S, 3), got {tuple(positions.shape)}"
+        assert directions.shape == (positions.shape[0], 3), f"directions: expected ({positions.shape[0]}, 3), got {tuple(directions.shape)}"
+        h = self._trunk(positions)
+        sigma = self._density(h)
+        if self.use_viewdirs:
+            view = self.view_direction(self.direction_encoding(directions))  # (R, W/2), once per ray
+            h = F.relu(self.view_feature(self.feature(h)) + view[:, None, :], inplace=True)
+        rgb = torch.sigmoid(self.rgb_head(h).float())
+        return rgb, sigma

@@ -1,0 +1,157 @@
+"""Volume rendering: compositing samples into colour, depth and opacity, and the coarse→fine ray renderer."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
+
+#: Densities above this are clamped (documented limit): sigma * delta stays finite in float32 for any
+#: delta up to LAST_DELTA, and a sample this dense is opaque whatever its interval.
+MAX_DENSITY = 1e10
+#: The "infinite" length of the last interval (NeRF uses 1e10): whatever density the last sample has
+#: absorbs what is left of the ray.
+LAST_DELTA = 1e10
+
+
+def composite(
+    rgb: Tensor,
+    sigma: Tensor,
+    t: Tensor,
+    background: Tensor | None = None,
+    last_delta: float = LAST_DELTA,
+) -> dict[str, Tensor]:
+    """Alpha-composite samples along each ray (NeRF eq. 3), in float32 whatever the enclosing autocast.
+
+    alpha_i = 1 − exp(−σ_i δ_i) computed as ``-expm1(-σδ)``; transmittance T_i = exp(−Σ_{j<i} σ_j δ_j)
+    from an exclusive cumulative sum in log space (no product of (1 − alpha), no epsilon). Densities are
+    clamped to [0, MAX_DENSITY]; a NaN density raises ``FloatingPointError``.
+
+    Args:
+        rgb: (n_rays, n_samples, 3) colours, or None when only weights are wanted.
+        sigma: (n_rays, n_samples) densities.
+        t: (n_rays, n_samples) sorted sample depths along unit-length rays.
+        background: (3,) or (n_rays, 3) colour seen through the unabsorbed remainder; None means black.
+        last_delta: length given to the last interval.
+
+    Returns:
+        dict with ``weights`` (n_rays, n_samples), ``opacity`` (n_rays,), ``depth`` (n_rays,) — the
+        expected depth of the absorbed part, normalised by opacity (t[:, -1] where nothing is absorbed) —
+        and ``rgb`` (n_rays, 3) when rgb is given.
+    """
+    assert sigma.shape == t.shape and sigma.ndim == 2, f"sigma and t must be (R, S), got {tuple(sigma.shape)}, {tuple(t.shape)}"
+    with torch.autocast(device_type=sigma.device.type, enabled=False):
+        sigma, t = sigma.float().clamp(0.0, MAX_DENSITY), t.float()
+        delta = torch.cat([t[:, 1:] - t[:, :-1], torch.full_like(t[:, :1], last_delta)], dim=-1).clamp_min(0.0)
+        optical_depth = sigma * delta
+        alpha = -torch.expm1(-optical_depth)
+        before = torch.cat([torch.zeros_like(optical_depth[:, :1]), torch.cumsum(optical_depth[:, :-1], dim=-1)], dim=-1)
+        weights = alpha * torch.exp(-before)
+        opacity = weights.sum(dim=-1)
+        if not bool(torch.isfinite(opacity).all()):
+            raise FloatingPointError("non-finite density from the field (NaN): cannot composite")
+        safe = opacity > 0
+        depth = torch.where(
+            safe, (weights * t).sum(dim=-1) / torch.where(safe, opacity, 1.0), t[:, -1]
+        )
+        depth = torch.minimum(torch.maximum(depth, t[:, 0]), t[:, -1])
+        out = {"weights": weights, "opacity": opacity, "depth": depth}
+        if rgb is not None:
+            assert rgb.shape == (*sigma.shape, 3), f"rgb must be {(*sigma.shape, 3)}, got {tuple(rgb.shape)}"
+            color = (weights[..., None] * rgb.float()).sum(dim=-2)
+            if background is not None:
+                color = color + (1.0 - opacity)[:, None] * background.to(color)
+            out["rgb"] = color
+        return out
+
+
+@dataclass(frozen=True)
+class RaySamplingConfig:
+    """How many samples each pass takes along [near, far]."""
+
+    n_coarse: int = 64
+    n_fine: int = 128
+    near: float = 2.0
+    far: float = 6.0
+
+
+def render_rays(
+    coarse_field: torch.nn.Module,
+    fine_field: torch.nn.Module | None,
+    origins: Tensor,
+    directions: Tensor,
+    sampling: RaySamplingConfig,
+    background: Tensor | None,
+    perturb: bool,
+    coarse_rgb: bool = True,
+) -> dict[str, Tensor]:
+    """Render rays with the coarse field at stratified depths, then the fine field at the union of the
+    coarse depths and importance samples drawn from the coarse weights (sorted), as in NeRF §5.2.
+
+    Args:
+        origins, directions: (n_rays, 3); directions unit length.
+        coarse_rgb: evaluate the coarse colour head (needed for the coarse loss; test-time rendering with a
+            fine field skips it).
+
+    Returns:
+        dict with ``rgb``, ``depth``, ``opacity`` (fine when there is a fine field, else coarse) and the
+        same keys suffixed ``_coarse``; ``rgb_coarse`` only when computed.
+    """
+    n_rays = origins.shape[0]
+    t_coarse = stratified_samples(n_rays, sampling.n_coarse, sampling.near, sampling.far, perturb, origins.device)
+    points = origins[:, None, :] + directions[:, None, :] * t_coarse[..., None]
+    if coarse_rgb or fine_field is None:
+        rgb, sigma = coarse_field(points, directions)
+    else:
+        rgb, sigma = None, coarse_field.density(points)
+    coarse = composite(rgb, sigma, t_coarse, background)
+    out = {f"{k}_coarse": v for k, v in coarse.items() if k != "weights"}
+    if fine_field is None or sampling.n_fine == 0:
+        out.update({k: v for k, v in coarse.items() if k != "weights"})
+        return out
+    t_mid = midpoints(t_coarse)
+    t_importance = pdf_samples(t_mid, coarse["weights"][:, 1:-1], sampling.n_fine, deterministic=not perturb)
+    t_fine = torch.sort(torch.cat([t_coarse, t_importance], dim=-1), dim=-1).values
+    points = origins[:, None, :] + directions[:, None, :] * t_fine[..., None]
+    rgb, sigma = fine_field(points, directions)
+    fine = composite(rgb, sigma, t_fine, background)
+    out.update({k: v for k, v in fine.items() if k != "weights"})
+    return out
+
+
+@torch.no_grad()
+def render_image(
+    coarse_field: torch.nn.Module,
+    fine_field: torch.nn.Module | None,
+    origins: Tensor,
+    directions: Tensor,
+    sampling: RaySamplingConfig,
+    background: Tensor | None,
+    chunk: int = 4096,
+) -> dict[str, Tensor]:
+    """Render many rays (a whole image) in chunks of ``chunk`` rays, in bounded memory, deterministically.
+
+    Args:
+        origins, directions: (..., 3), e.g. (H, W, 3).
+
+    Returns:
+        ``rgb`` (..., 3), ``depth`` (...), ``opacity`` (...).
+    """
+    shape = origins.shape[:-1]
+    flat_o, flat_d = origins.reshape(-1, 3), directions.reshape(-1, 3)
+    parts: dict[str, list[Tensor]] = {"rgb": [], "depth": [], "opacity": []}
+    for start in range(0, flat_o.shape[0], chunk):
+        res = render_rays(
+            coarse_field, fine_field, flat_o[start : start + chunk], flat_d[start : start + chunk],
+            sampling, background, perturb=False, coarse_rgb=False,
+        )
+        for key in parts:
+            parts[key].append(res[key].float())
+    return {
+        "rgb": torch.cat(parts["rgb"]).reshape(*shape, 3),
+        "depth": torch.cat(parts["depth"]).reshape(shape),
+        "opacity": torch.cat(parts["opacity"]).reshape(shape),
+    }

@@ -1,0 +1,101 @@
+"""One training run from a composed config: build everything through ``_target_``, fit, test, and write
+the run dir's ``metrics.json`` (quality and cost beside the resolved config)."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import traceback
+from pathlib import Path
+from typing import Any
+
+import hydra
+import lightning.pytorch as pl
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger(__name__)
+
+CONFIG_GROUPS = ("data", "model", "loss", "scheduler", "trainer", "callbacks", "logger", "paths", "hydra",
+                 "experiment", "debug", "preprocess", "distill")
+
+
+def write_json(path: str | Path, payload: dict) -> None:
+    """Write JSON through a temporary file and a rename: readers never see half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(payload, indent=2, default=str, allow_nan=False))
+    os.replace(tmp, path)
+
+
+def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
+    """The config of the run that wrote ``cfg.ckpt_path``, with this command's value overrides on top.
+
+    A checkpoint at ``<run>/checkpoints/last.ckpt`` belongs to ``<run>/.hydra/config.yaml``; resuming with a
+    different model or loss would not load, so group overrides (``model=small``) are refused."""
+    from nerf_lab.errors import UserInputError
+
+    ckpt = Path(cfg.ckpt_path)
+    if not ckpt.is_file():
+        raise UserInputError(f"ckpt_path: no checkpoint at {ckpt}")
+    recipe = ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
+    if not recipe.is_file():
+        raise UserInputError(f"ckpt_path: {ckpt} is not inside a run dir (no {recipe})")
+    groups = [o for o in overrides if "." not in o.split("=", 1)[0].lstrip("+~") and o.split("=", 1)[0].lstrip("+~") in CONFIG_GROUPS]
+    if groups:
+        raise UserInputError(f"ckpt_path: a resumed run keeps its config; group overrides {groups} are not allowed")
+    previous = OmegaConf.load(recipe)
+    previous.paths = cfg.paths  # this run's own dir
+    merged = OmegaConf.merge(previous, OmegaConf.from_dotlist([o.lstrip("+") for o in overrides]))
+    merged.ckpt_path = str(ckpt)
+    return merged
+
+
+def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Fit and test one run. Returns (metrics written to metrics.json, the objects built)."""
+    pl.seed_everything(cfg.seed, workers=True, verbose=False)
+    datamodule = hydra.utils.instantiate(cfg.data)
+    system = hydra.utils.instantiate(cfg.system)
+    callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+    loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+    trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+    trainer.fit(system, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    trainer.test(system, datamodule=datamodule, verbose=False)
+    cost = next((c for c in callbacks if hasattr(c, "summary")), None)
+    metrics = collect_metrics(system, cfg, cost.summary(system) if cost else {})
+    if trainer.is_global_zero:
+        write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
+    return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
+
+
+def collect_metrics(system, cfg: DictConfig, cost: dict) -> dict[str, Any]:
+    """metrics.json: per-view test metrics, their means, the cost, and the resolved config."""
+    records = system.test_records
+    keys = [k for k in (records[0] if records else {}) if k != "view"]
+    means = {}
+    for key in keys:
+        values = [r[key] for r in records if isinstance(r.get(key), (int, float))]
+        means[key] = sum(values) / len(values) if values else None
+    quality = {"test": means, "per_view": records, "test_views": len(records)}
+    quality.update(getattr(system, "metric_notes", {}) or {})
+    return {"status": "ok", "quality": quality, "cost": cost,
+            "depth_png_range": list(getattr(system, "depth_range", ()) or ()) or None,
+            "config": OmegaConf.to_container(cfg, resolve=True)}
+
+
+def run_or_record_failure(cfg: DictConfig, in_multirun: bool) -> dict[str, Any] | None:
+    """``train`` for one job; in a multirun a failing job writes its error to metrics.json and the sweep
+    goes on, while a single run lets the error reach the user."""
+    try:
+        metrics, _ = train(cfg)
+        return metrics
+    except Exception as err:  # noqa: BLE001 - a sweep records every kind of failure
+        if not in_multirun:
+            raise
+        out = Path(cfg.paths.output_dir)
+        log.error("job failed: %s", err)
+        write_json(out / "metrics.json", {"status": "failed", "error": f"{type(err).__name__}: {err}",
+                                           "traceback": traceback.format_exc(),
+                                           "config": OmegaConf.to_container(cfg, resolve=False)})
+        return None

@@ -1,0 +1,87 @@
+"""Sample depths along rays: stratified on [near, far], and inverse-CDF importance samples from weights."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+
+def stratified_samples(
+    n_rays: int,
+    n_samples: int,
+    near: float | Tensor,
+    far: float | Tensor,
+    perturb: bool,
+    device: torch.device | str = "cpu",
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """One depth per each of ``n_samples`` equal bins of [near, far]: jittered uniformly inside its bin when
+    ``perturb``, else at the bin centre.
+
+    Args:
+        near, far: floats, or (n_rays, 1) tensors.
+
+    Returns:
+        t: (n_rays, n_samples), float32, sorted, with t[:, i] in bin i.
+    """
+    if n_samples < 1:
+        raise ValueError(f"n_samples must be >= 1, got {n_samples}")
+    edges = torch.arange(n_samples, device=device, dtype=torch.float32).expand(n_rays, n_samples)
+    if perturb:
+        offset = torch.rand(n_rays, n_samples, device=device, generator=generator)
+    else:
+        offset = torch.full((n_rays, n_samples), 0.5, device=device)
+    u = (edges + offset) / n_samples
+    return near + (far - near) * u
+
+
+def pdf_samples(
+    bins: Tensor,
+    weights: Tensor,
+    n_samples: int,
+    deterministic: bool = False,
+    generator: torch.Generator | None = None,
+) -> Tensor:
+    """Inverse-CDF samples from the piecewise-constant density ``weights`` over the intervals ``bins``.
+
+    Weights are detached, clamped at 0, and normalised; a ray whose weights sum to (nearly) nothing — all
+    zero, or too small to normalise — falls back to a uniform density over its bins. Never NaN; the samples
+    lie inside [bins[:, 0], bins[:, -1]] and are sorted.
+
+    Args:
+        bins: (n_rays, n_bins + 1) sorted interval edges.
+        weights: (n_rays, n_bins) non-negative.
+        deterministic: evenly spaced u (test time) instead of uniform random u.
+
+    Returns:
+        t: (n_rays, n_samples), sorted.
+    """
+    assert bins.ndim == 2 and weights.shape == (bins.shape[0], bins.shape[1] - 1), (
+        f"bins (R, B+1) and weights (R, B) expected, got {tuple(bins.shape)} and {tuple(weights.shape)}"
+    )
+    weights = weights.detach().float().nan_to_num(0.0, 0.0, 0.0).clamp_min(0.0)
+    bins = bins.detach().float()
+    n_rays, n_bins = weights.shape
+    total = weights.sum(dim=-1, keepdim=True)
+    usable = total > torch.finfo(torch.float32).tiny * n_bins
+    pdf = torch.where(usable, weights / torch.where(usable, total, 1.0), 1.0 / n_bins)
+    cdf = torch.cumsum(pdf, dim=-1)
+    cdf = torch.cat([torch.zeros_like(cdf[:, :1]), cdf[:, :-1], torch.ones_like(cdf[:, :1])], dim=-1)  # (R, B+1)
+    if deterministic:
+        u = torch.linspace(0.0, 1.0, n_samples + 2, device=bins.device)[1:-1].expand(n_rays, n_samples)
+    else:
+        u = torch.sort(torch.rand(n_rays, n_samples, device=bins.device, generator=generator), dim=-1).values
+    u = u.contiguous()
+    above = torch.searchsorted(cdf, u, right=True).clamp(1, n_bins)  # cdf[above-1] <= u < cdf[above]
+    below = above - 1
+    cdf_lo, cdf_hi = cdf.gather(1, below), cdf.gather(1, above)
+    bin_lo, bin_hi = bins.gather(1, below), bins.gather(1, above)
+    span = cdf_hi - cdf_lo
+    frac = torch.where(span > 0, (u - cdf_lo) / torch.where(span > 0, span, 1.0), 0.0).clamp(0.0, 1.0)
+    t = bin_lo + frac * (bin_hi - bin_lo)
+    return torch.sort(t, dim=-1).values
+
+
+def midpoints(t: Tensor) -> Tensor:
+    """Midpoints of consecutive depths. t: (n_rays, n) -> (n_rays, n - 1)."""
+    return 0.5 * (t[:, 1:] + t[:, :-1])

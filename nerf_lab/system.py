@@ -1,0 +1,197 @@
+"""The LightningModule: coarse/fine NeRF training steps, optimiser and schedule, validation renders and
+the test pass that writes renders and per-view metrics."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Mapping
+from pathlib import Path
+
+import lightning.pytorch as pl
+import torch
+from torch import Tensor, nn
+
+from nerf_lab import metrics
+from nerf_lab.rendering import RaySamplingConfig, render_image, render_rays
+from nerf_lab.visualize import save_depth_png, save_gif, save_png
+
+
+def exponential_decay(optimizer: torch.optim.Optimizer, final_ratio: float, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
+    """Learning rate decayed exponentially from its initial value to ``final_ratio`` × it at ``total_steps``
+    (NeRF decays to 0.1× over its run)."""
+    if not 0 < final_ratio <= 1 or total_steps < 1:
+        raise ValueError(f"need 0 < final_ratio <= 1 and total_steps >= 1, got {final_ratio}, {total_steps}")
+    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: final_ratio ** (min(step, total_steps) / total_steps))
+
+
+class NeRFSystem(pl.LightningModule):
+    """Coarse and fine radiance fields trained with a photometric loss on both passes (NeRF §5.3).
+
+    Each optimiser step takes one batch (``data.batch_size`` rays, or whole patches) and splits it into
+    micro-batches of ``micro_batch`` rays whose gradients accumulate before one Adam step: the same
+    mathematics as the whole batch, with activations small enough to stay in cache.
+    """
+
+    def __init__(
+        self,
+        coarse_field: nn.Module,
+        fine_field: nn.Module | None,
+        loss: nn.Module,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
+        n_coarse: int = 64,
+        n_fine: int = 128,
+        near: float = 2.0,
+        far: float = 6.0,
+        background: tuple[float, float, float] | None = (1.0, 1.0, 1.0),
+        loss_weights: Mapping[str, float] | None = None,
+        micro_batch: int = 256,
+        render_chunk: int = 4096,
+        output_dir: str | None = None,
+        turntable_frames: int = 40,
+    ) -> None:
+        super().__init__()
+        self.automatic_optimization = False
+        self.coarse_field, self.fine_field, self.loss = coarse_field, fine_field, loss
+        self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
+        self.sampling = RaySamplingConfig(n_coarse=n_coarse, n_fine=n_fine if fine_field is not None else 0,
+                                          near=float(near), far=float(far))
+        self.register_buffer("background", None if background is None else torch.tensor(background, dtype=torch.float32),
+                             persistent=False)
+        self.loss_weights = dict(loss_weights or {"coarse": 1.0, "fine": 1.0})
+        self.micro_batch, self.render_chunk = int(micro_batch), int(render_chunk)
+        self.output_dir = Path(output_dir) if output_dir else None
+        self.turntable_frames = turntable_frames
+        self.test_records: list[dict] = []
+        self.render_seconds: list[float] = []
+        self.rays_trained = 0
+
+    # ---------------------------------------------------------------- training
+    def configure_optimizers(self):
+        params = [p for p in self.parameters() if p.requires_grad]
+        optimizer = self.optimizer_factory(params)
+        if self.scheduler_factory is None:
+            return optimizer
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer), "interval": "step"}}
+
+    def loss_terms(self, out: Mapping[str, Tensor], target: Tensor, patch_size: int | None) -> dict[str, Tensor]:
+        """Named loss terms scaled by their coefficients: ``rgb_coarse``, ``rgb_fine``."""
+        terms = {}
+        if self.loss_weights.get("coarse", 0.0) and "rgb_coarse" in out:
+            terms["rgb_coarse"] = self.loss_weights["coarse"] * self.loss(out["rgb_coarse"], target, patch_size)
+        if self.fine_field is not None and self.loss_weights.get("fine", 0.0):
+            terms["rgb_fine"] = self.loss_weights["fine"] * self.loss(out["rgb"], target, patch_size)
+        return terms
+
+    def extra_terms(self, batch: Mapping[str, Tensor], out: Mapping[str, Tensor], rows: slice) -> dict[str, Tensor]:
+        """Hook for objectives beyond the photometric loss (distillation adds its terms here)."""
+        return {}
+
+    def _micro_batch_rows(self, batch: Mapping) -> int:
+        patch = batch.get("patch_size")
+        if patch is None:
+            return self.micro_batch
+        per_patch = int(patch) ** 2
+        return per_patch * max(1, self.micro_batch // per_patch)
+
+    def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
+        optimizer = self.optimizers()
+        optimizer.zero_grad(set_to_none=True)
+        n_rays = batch["rgb"].shape[0]
+        step_rows = self._micro_batch_rows(batch)
+        logged: dict[str, Tensor] = {}
+        fine_mse = torch.zeros((), device=self.device)
+        for start in range(0, n_rays, step_rows):
+            rows = slice(start, min(start + step_rows, n_rays))
+            share = (rows.stop - rows.start) / n_rays
+            out = render_rays(self.coarse_field, self.fine_field, batch["origins"][rows], batch["directions"][rows],
+                              self.sampling, self.background, perturb=True, coarse_rgb=True)
+            terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"))
+            terms.update(self.extra_terms(batch, out, rows))
+            total = sum(terms.values())
+            if not bool(torch.isfinite(total)):
+                raise FloatingPointError(f"non-finite training loss at step {self.global_step}: "
+                                         + ", ".join(f"{k}={float(v):.4g}" for k, v in terms.items()))
+            self.manual_backward(total * share)
+            for name, value in terms.items():
+                logged[name] = logged.get(name, 0.0) + value.detach() * share
+            fine_mse = fine_mse + share * torch.mean((out["rgb"].detach().float() - batch["rgb"][rows]) ** 2)
+        optimizer.step()
+        scheduler = self.lr_schedulers()
+        if scheduler is not None:
+            scheduler.step()
+        self.rays_trained += n_rays
+        for name, value in logged.items():
+            self.log(f"train/loss/{name}", value)
+        self.log("train/loss", sum(logged.values()), prog_bar=True)
+        self.log("train/psnr", -10.0 * torch.log10(fine_mse.clamp_min(1e-10)), prog_bar=True)
+
+    # ---------------------------------------------------------------- rendering
+    def render_views(self, origins: Tensor, directions: Tensor) -> dict[str, Tensor]:
+        """Render a whole image (..., 3) rays deterministically, in chunks; the coarse colour head is skipped."""
+        return render_image(self.coarse_field, self.fine_field, origins, directions, self.sampling, self.background,
+                            chunk=self.render_chunk)
+
+    def validation_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
+        out = self.render_views(batch["origins"], batch["directions"])
+        self.log("val/psnr", metrics.psnr(out["rgb"], batch["rgb"]), prog_bar=True, batch_size=1)
+        if batch_idx == 0 and self.output_dir is not None and not self.trainer.sanity_checking:
+            save_png(self.output_dir / "renders" / "val" / f"step{self.global_step:06d}.png",
+                     torch.cat([out["rgb"], batch["rgb"]], dim=1))
+
+    def on_test_epoch_start(self) -> None:
+        self.test_records, self.render_seconds, self._test_renders = [], [], []
+
+    def test_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
+        start = time.perf_counter()
+        out = self.render_views(batch["origins"], batch["directions"])
+        self.render_seconds.append(time.perf_counter() - start)
+        record = {"view": int(batch["index"]), "psnr": float(metrics.psnr(out["rgb"], batch["rgb"])),
+                  "ssim": float(metrics.ssim(out["rgb"], batch["rgb"]))}
+        record.update(self.extra_test_metrics(out, batch))
+        self.test_records.append(record)
+        self._test_renders.append({k: v.cpu() for k, v in out.items()})
+
+    def extra_test_metrics(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> dict:
+        """Hook for further per-view metrics (LPIPS, depth error)."""
+        return {}
+
+    def on_test_epoch_end(self) -> None:
+        if self.output_dir is None:
+            return
+        renders = self.output_dir / "renders" / "test"
+        depth_range = self.depth_display_range(self._test_renders)
+        for record, out in zip(self.test_records, self._test_renders):
+            stem = f"r_{record['view']}"
+            save_png(renders / f"{stem}_rgb.png", out["rgb"])
+            save_depth_png(renders / f"{stem}_depth.png", out["depth"], out["opacity"], depth_range)
+            save_png(renders / f"{stem}_opacity.png", out["opacity"])
+        self.depth_range = depth_range
+        self._test_renders = []
+        datamodule = getattr(self.trainer, "datamodule", None)
+        if self.turntable_frames and datamodule is not None and hasattr(datamodule, "turntable_poses"):
+            self.write_turntable(datamodule, self.output_dir / "turntable.gif", depth_range)
+
+    def depth_display_range(self, renders: list[Mapping[str, Tensor]]) -> tuple[float, float]:
+        """The depth range the colour map spans: min/max of rendered depth where opacity > 0.5 (else near/far)."""
+        depths = torch.cat([r["depth"][r["opacity"] > 0.5] for r in renders]) if renders else torch.empty(0)
+        if depths.numel() == 0:
+            return (self.sampling.near, self.sampling.far)
+        lo, hi = float(depths.min()), float(depths.max())
+        return (lo, hi if hi > lo else lo + 1e-3)
+
+    def write_turntable(self, datamodule, path: Path, depth_range: tuple[float, float]) -> None:
+        from nerf_lab.cameras import rays_from_pose
+        from nerf_lab.visualize import depth_to_rgb
+
+        views = datamodule.splits["test"]
+        frames = []
+        for pose in datamodule.turntable_poses(self.turntable_frames):
+            origins, directions = rays_from_pose(pose, views.height, views.width, views.focal)
+            out = self.render_views(origins.to(self.device), directions.to(self.device))
+            frames.append(torch.cat([out["rgb"].cpu(), depth_to_rgb(out["depth"].cpu(), out["opacity"].cpu(), depth_range)], dim=1))
+        save_gif(path, frames)
+
+    def parameter_count(self) -> int:
+        return sum(p.numel() for p in self.parameters())
