@@ -36,3 +36,23 @@ def ssim(pred: Tensor, target: Tensor) -> Tensor:
             pred.float(), target.float(), gaussian_kernel=True, sigma=1.5, kernel_size=11,
             data_range=1.0, k1=0.01, k2=0.03,
         )
+
+
+def depth_errors(pred_depth: Tensor, true_depth: Tensor, pred_opacity: Tensor, true_alpha: Tensor) -> dict:
+    """Depth error against exact depth (simulated scenes), over pixels whose true alpha and predicted
+    opacity both exceed 0.5 (and whose true depth is known, > 0).
+
+    Args:
+        pred_depth, true_depth, pred_opacity, true_alpha: (H, W).
+
+    Returns:
+        ``depth_abs_rel`` (mean |d − d*| / d*), ``depth_rmse`` (same units as the scene), ``depth_pixels``;
+        the errors are None when no pixel qualifies.
+    """
+    mask = (pred_opacity > 0.5) & (true_alpha > 0.5) & (true_depth > 0)
+    n = int(mask.sum())
+    if n == 0:
+        return {"depth_abs_rel": None, "depth_rmse": None, "depth_pixels": 0}
+    pred, true = pred_depth[mask].double(), true_depth[mask].double()
+    return {"depth_abs_rel": float(((pred - true).abs() / true).mean()),
+            "depth_rmse": float(((pred - true) ** 2).mean().sqrt()), "depth_pixels": n}

@@ -12,7 +12,7 @@ from typing import Any
 
 import hydra
 import lightning.pytorch as pl
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 log = logging.getLogger(__name__)
 
@@ -52,8 +52,49 @@ def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
     return merged
 
 
+#: Settings a run can take from its scene: config key -> key of ``scene_settings``.
+SCENE_DERIVED = {"data.background": "background", "data.near": "near", "data.far": "far",
+                 "model.field.use_viewdirs": "use_viewdirs"}
+
+
+def derive_settings(cfg: DictConfig) -> DictConfig:
+    """Fill every ``auto`` value of :data:`SCENE_DERIVED` — from the simulated scene's spec
+    (``data.scene``), or for real data ``use_viewdirs = true`` — and record in ``settings_source`` where
+    each value came from (``scene``, ``default`` or ``config`` for a value the user set)."""
+    from nerf_lab.errors import UserInputError
+
+    wanted = [key for key in SCENE_DERIVED if OmegaConf.select(cfg, key) == "auto"]
+    scene_values: dict[str, Any] = {}
+    if wanted and cfg.data.get("scene"):
+        from nerf_lab.data.scenes import load_scene_spec
+        from nerf_lab.data.simulator import scene_settings
+
+        scene_values = scene_settings(load_scene_spec(cfg.data.scene))
+        if scene_values.get("background") is None:  # transparent scenes are trained against white
+            scene_values["background"] = [1.0, 1.0, 1.0]
+    sources = {}
+    for key, name in SCENE_DERIVED.items():
+        if key not in wanted:
+            sources[key] = "config"
+        elif name in scene_values:
+            OmegaConf.update(cfg, key, scene_values[name], merge=False)
+            sources[key] = "scene"
+        elif key == "model.field.use_viewdirs":
+            OmegaConf.update(cfg, key, True, merge=False)
+            sources[key] = "default"
+        else:
+            raise UserInputError(f"{key}=auto needs a simulated scene (data.scene); set it for data.root")
+    cfg.settings_source = sources
+    return cfg
+
+
 def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """Fit and test one run. Returns (metrics written to metrics.json, the objects built)."""
+    with open_dict(cfg):
+        cfg = derive_settings(cfg)
+    recipe = Path(cfg.paths.output_dir) / ".hydra" / "config.yaml"
+    if recipe.is_file():  # the run's recipe holds the values actually used
+        OmegaConf.save(cfg, recipe)
     pl.seed_everything(cfg.seed, workers=True, verbose=False)
     datamodule = hydra.utils.instantiate(cfg.data)
     system = hydra.utils.instantiate(cfg.system)
@@ -63,13 +104,13 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     trainer.fit(system, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
     trainer.test(system, datamodule=datamodule, verbose=False)
     cost = next((c for c in callbacks if hasattr(c, "summary")), None)
-    metrics = collect_metrics(system, cfg, cost.summary(system) if cost else {})
+    metrics = collect_metrics(system, datamodule, cfg, cost.summary(system) if cost else {})
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
     return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
 
 
-def collect_metrics(system, cfg: DictConfig, cost: dict) -> dict[str, Any]:
+def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str, Any]:
     """metrics.json: per-view test metrics, their means, the cost, and the resolved config."""
     records = system.test_records
     keys = [k for k in (records[0] if records else {}) if k != "view"]
@@ -78,8 +119,9 @@ def collect_metrics(system, cfg: DictConfig, cost: dict) -> dict[str, Any]:
         values = [r[key] for r in records if isinstance(r.get(key), (int, float))]
         means[key] = sum(values) / len(values) if values else None
     quality = {"test": means, "per_view": records, "test_views": len(records)}
-    quality.update(getattr(system, "metric_notes", {}) or {})
+    quality["metric_sources"] = dict(getattr(system, "metric_notes", {}) or {})
     return {"status": "ok", "quality": quality, "cost": cost,
+            "image_size": [datamodule.splits["test"].height, datamodule.splits["test"].width],
             "depth_png_range": list(getattr(system, "depth_range", ()) or ()) or None,
             "config": OmegaConf.to_container(cfg, resolve=True)}
 

@@ -3,7 +3,7 @@ the test pass that writes renders and per-view metrics."""
 
 from __future__ import annotations
 
-import math
+import logging
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -15,6 +15,8 @@ from torch import Tensor, nn
 from nerf_lab import metrics
 from nerf_lab.rendering import RaySamplingConfig, render_image, render_rays
 from nerf_lab.visualize import save_depth_png, save_gif, save_png
+
+log = logging.getLogger(__name__)
 
 
 def exponential_decay(optimizer: torch.optim.Optimizer, final_ratio: float, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
@@ -50,6 +52,8 @@ class NeRFSystem(pl.LightningModule):
         render_chunk: int = 4096,
         output_dir: str | None = None,
         turntable_frames: int = 40,
+        lpips_nets: tuple[str, ...] = ("alex", "vgg"),
+        lpips_weights: Mapping[str, str | None] | None = None,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
@@ -66,6 +70,10 @@ class NeRFSystem(pl.LightningModule):
         self.test_records: list[dict] = []
         self.render_seconds: list[float] = []
         self.rays_trained = 0
+        self.lpips_nets, self.lpips_weights = tuple(lpips_nets or ()), dict(lpips_weights or {})
+        # metric networks live in a plain dict, never as submodules: their weights stay out of checkpoints
+        self._metric_nets: dict[str, nn.Module | None] = {}
+        self.metric_notes: dict[str, dict] = {}
 
     # ---------------------------------------------------------------- training
     def configure_optimizers(self):
@@ -142,6 +150,21 @@ class NeRFSystem(pl.LightningModule):
 
     def on_test_epoch_start(self) -> None:
         self.test_records, self.render_seconds, self._test_renders = [], [], []
+        self._load_metric_nets()
+
+    def _load_metric_nets(self) -> None:
+        from nerf_lab.lpips import load_lpips, weight_source
+
+        for net in self.lpips_nets:
+            if net in self._metric_nets:
+                continue
+            model, reason = load_lpips(net, self.lpips_weights.get(net))
+            self._metric_nets[net] = None if model is None else model.to(self.device)
+            if model is None:
+                log.warning("LPIPS (%s) is null in metrics.json: %s", net, reason)
+                self.metric_notes[f"lpips_{net}"] = {"available": False, "reason": reason}
+            else:
+                self.metric_notes[f"lpips_{net}"] = {"available": True, "weights": weight_source(net, self.lpips_weights.get(net))}
 
     def test_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
         start = time.perf_counter()
@@ -154,8 +177,18 @@ class NeRFSystem(pl.LightningModule):
         self._test_renders.append({k: v.cpu() for k, v in out.items()})
 
     def extra_test_metrics(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> dict:
-        """Hook for further per-view metrics (LPIPS, depth error)."""
-        return {}
+        """LPIPS per backbone (None when its weights are unavailable) and, where the scene ships exact depth,
+        depth error over pixels whose true and predicted opacity both exceed 0.5."""
+        record: dict = {}
+        pred = out["rgb"].float().clamp(0, 1).permute(2, 0, 1)[None]
+        target = batch["rgb"].float().permute(2, 0, 1)[None]
+        for net in self.lpips_nets:
+            model = self._metric_nets.get(net)
+            with torch.autocast(device_type=self.device.type, enabled=False):
+                record[f"lpips_{net}"] = None if model is None else float(model(pred, target)[0])
+        if "depth" in batch:
+            record.update(metrics.depth_errors(out["depth"], batch["depth"], out["opacity"], batch["alpha"]))
+        return record
 
     def on_test_epoch_end(self) -> None:
         if self.output_dir is None:

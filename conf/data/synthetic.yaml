@@ -4,9 +4,9 @@ scene: default
 root: null
 cache_dir: ${paths.cache_dir}/scenes
 resolution: null          # keep the simulator's resolution
-background: [1.0, 1.0, 1.0]
-near: 2.5
-far: 5.5
+background: auto        # auto: from the scene spec
+near: auto              # auto: from the bounding sphere and camera orbit
+far: auto
 batch_size: 1024
 batch_mode: rays
 patch_size: 32

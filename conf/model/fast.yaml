@@ -7,7 +7,7 @@ field:
   skips: []
   pos_freqs: 8
   dir_freqs: 4
-  use_viewdirs: false
+  use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_activation: relu
   density_bias: 0.0
 n_coarse: 32

@@ -19,7 +19,7 @@ Spec reference (defaults in brackets)::
     objects:                       (at least one)
       - type: sphere | box | cylinder | plane
         name: str                  ["<type><index>"]
-        position: [x,y,z]          [[0,0,0]]
+        position: [x,y,z]          [[0,0,0]]   (these four may also sit in a nested `transform:` block)
         rotation: [rx,ry,rz]       [[0,0,0]]  degrees, extrinsic x then y then z (R = Rz Ry Rx)
         radius: float              sphere, cylinder [0.5]
         height: float              cylinder (along its local z, centred on `position`) [1.0]
@@ -186,6 +186,15 @@ def _resolve_material(raw: Any, path: str) -> dict:
 def _resolve_object(raw: Any, i: int) -> dict:
     path = f"objects[{i}]"
     o = _mapping(raw, path)
+    if o.get("transform") is not None:  # nested form: transform: {position, rotation, <size params>}
+        tpath = _join(path, "transform")
+        tr = _mapping(o.pop("transform"), tpath)
+        _check_keys(tr, ("position", "rotation", "radius", "height", "size"), tpath)
+        for k, val in tr.items():
+            if k in o:
+                raise _err(_join(path, k), f"given both in {tpath} and directly")
+            o[k] = val
+    o.pop("transform", None)
     typ = o.get("type")
     if typ not in OBJECT_TYPES:
         raise _err(_join(path, "type"), f"must be one of {', '.join(OBJECT_TYPES)}, got {typ!r}")

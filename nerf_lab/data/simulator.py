@@ -47,6 +47,7 @@ import tempfile
 import time
 import uuid
 from collections.abc import Callable, Mapping
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -339,19 +340,18 @@ class _Medium:
             return _sphere_chord(o, d, *self.sphere)
         return _sphere_chord(o, d, self.center, GAUSSIAN_MARCH_SIGMAS * self.sigma)
 
-    def optical_depth(self, o: Tensor, d: Tensor, a: Tensor, b: Tensor) -> Tensor:
-        """tau over [a, b] (N, M) along rays (o, d) (N, 3)."""
+    def cumulative(self, o: Tensor, d: Tensor, t: Tensor) -> Tensor:
+        """Optical depth from t = 0 (up to a per-ray constant) to each t (N, M) along rays (o, d) (N, 3), in
+        closed form: tau over [a, b] = cumulative(b) - cumulative(a)."""
         if self.spec["type"] == "gaussian":
             s = self.sigma
             oc = self.center - o
             t0 = (oc * d).sum(-1, keepdim=True)
             b2 = ((oc * oc).sum(-1, keepdim=True) - t0 * t0).clamp_min(0.0)
             k = self.density * s * math.sqrt(math.pi / 2.0) * torch.exp(-b2 / (2 * s * s))
-            q = s * math.sqrt(2.0)
-            return k * (torch.erf((b - t0) / q) - torch.erf((a - t0) / q)).clamp_min(0.0)
-        tin, tout = self.chord(o, d)
-        length = (torch.minimum(b, tout[:, None]) - torch.maximum(a, tin[:, None])).clamp_min(0.0)
-        return self.density * length
+            return k * torch.erf((t - t0) / (s * math.sqrt(2.0)))
+        tin, tout = self.chord(o, d)  # uniform density on the chord [tin, tout]
+        return self.density * (torch.minimum(t, tout[:, None]) - tin[:, None]).clamp_min(0.0)
 
 
 # ============================================================================================== stages
@@ -540,53 +540,54 @@ def _stage_composite(v: _View) -> None:
 
 
 def _stage_volume(v: _View) -> None:
+    """Surfaces and media along each ray. The ray is cut at the surface hits and at ``steps`` uniform edges
+    over the media's chord; per interval each medium's optical depth is closed form (exact transmittance)
+    and its colour is tau-weighted (exact with one medium per interval). Rays that miss every medium are
+    composited like ``composite``."""
     s = v.scene
     media = [_Medium(m) for m in s.spec["media"]]
-    steps = s.spec["volume"]["steps"]
-    o, d = v.origins, v.dirs
-    N = o.shape[0]
     s_alpha, s_color = _surface_layers(v)
-    Ls = s_alpha.shape[1]
-    if media:
-        chords = [m.chord(o, d) for m in media]
-        tin = torch.stack([c[0] for c in chords], 1)
-        tout = torch.stack([c[1] for c in chords], 1)
-        has = tout > tin
-        lo = torch.where(has, tin, math.inf).min(1).values
-        hi = torch.where(has, tout, -math.inf).max(1).values
-        marched = has.any(1)
-        lo, hi = torch.where(marched, lo, 0.0), torch.where(marched, hi, 0.0)
-        v.counts["volume"] += int(marched.sum())
-    else:
-        lo = hi = torch.zeros(N, dtype=DT)
+    v.premult, v.alpha = _composite(s_alpha, s_color)
+    if not media:
+        return
+    o_all, d_all = v.origins, v.dirs
+    chords = [m.chord(o_all, d_all) for m in media]
+    tin = torch.stack([c[0] for c in chords], 1)
+    tout = torch.stack([c[1] for c in chords], 1)
+    has = tout > tin
+    marched = has.any(1)
+    rays = marched.nonzero(as_tuple=True)[0]
+    v.counts["volume"] += int(rays.numel())
+    if rays.numel() == 0:
+        return
+    o, d = o_all[rays], d_all[rays]
+    N, steps = rays.numel(), s.spec["volume"]["steps"]
+    lo = torch.where(has[rays], tin[rays], math.inf).min(1).values
+    hi = torch.where(has[rays], tout[rays], -math.inf).max(1).values
     grid = lo[:, None] + (hi - lo)[:, None] * torch.linspace(0.0, 1.0, steps + 1, dtype=DT)[None, :]
-    surf_t = torch.where(v.layers.valid, v.layers.t, BIG)
+    L = v.layers
+    Ls = L.t.shape[1]
+    surf_t = torch.where(L.valid[rays], L.t[rays], BIG)
     edges = torch.cat([torch.zeros(N, 1, dtype=DT), grid, surf_t, torch.full((N, 1), BIG, dtype=DT)], 1)
-    layer_id = torch.cat([
-        torch.full((steps + 2,), Ls, dtype=torch.int64), torch.arange(Ls), torch.tensor([Ls])
-    ])  # Ls = "no surface at this edge"
+    layer_id = torch.cat([torch.full((steps + 2,), Ls, dtype=torch.int64), torch.arange(Ls), torch.tensor([Ls])])
     edges, perm = torch.sort(edges, dim=1, stable=True)
-    lid = layer_id[perm]
-    pad_a = torch.cat([s_alpha, torch.zeros(N, 1, dtype=DT)], 1)
-    pad_c = torch.cat([s_color, torch.zeros(N, 1, 3, dtype=DT)], 1)
-    e_alpha = pad_a.gather(1, lid)
-    e_color = pad_c.gather(1, lid[..., None].expand(-1, -1, 3))
-    a, b = edges[:, :-1], edges[:, 1:]
-    taus = [m.optical_depth(o, d, a, b) for m in media]
-    if taus:
-        tau = torch.stack(taus, 0).sum(0)
-        weighted = sum(t[..., None] * m.color for t, m in zip(taus, media))
-        i_color = torch.where(tau[..., None] > 0, weighted / tau.clamp_min(1e-300)[..., None], 0.0)
-        i_alpha = -torch.expm1(-tau)
-    else:
-        i_alpha = torch.zeros_like(a)
-        i_color = torch.zeros(a.shape + (3,), dtype=DT)
-    E = edges.shape[1]
-    seq_a = torch.cat([torch.stack([e_alpha[:, :-1], i_alpha], 2).reshape(N, 2 * (E - 1)), e_alpha[:, -1:]], 1)
-    seq_c = torch.cat(
-        [torch.stack([e_color[:, :-1], i_color], 2).reshape(N, 2 * (E - 1), 3), e_color[:, -1:]], 1
-    )
-    v.premult, v.alpha = _composite(seq_a, seq_c)
+    lid = layer_id[perm]  # layer at each edge, Ls = none
+    a_edge = torch.cat([s_alpha[rays], torch.zeros(N, 1, dtype=DT)], 1).gather(1, lid)  # (N, E)
+    surf_incl = torch.cumprod(1.0 - a_edge, dim=1)  # surface transmittance just past each edge
+    surf_excl = torch.cat([torch.ones(N, 1, dtype=DT), surf_incl[:, :-1]], 1)
+    cums = [m.cumulative(o, d, edges) for m in media]  # (N, E) each
+    taus = [(c[:, 1:] - c[:, :-1]).clamp_min(0.0) for c in cums]  # (N, E-1) per medium
+    tau = torch.stack(taus, 0).sum(0)
+    med_T = torch.exp(-torch.cat([torch.zeros(N, 1, dtype=DT), torch.cumsum(tau, 1)], 1))  # at each edge
+    w_surf = surf_excl * med_T * a_edge  # (N, E)
+    w_int = surf_incl[:, :-1] * med_T[:, :-1] * -torch.expm1(-tau)  # (N, E-1)
+    w_layer = torch.zeros(N, Ls + 1, dtype=DT).scatter_add_(1, lid, w_surf)[:, :Ls]
+    premult = (w_layer[..., None] * s_color[rays]).sum(1)
+    share = w_int / tau.clamp_min(1e-300)
+    for t_m, m in zip(taus, media):
+        premult = premult + (share * t_m).sum(1, keepdim=True) * m.color
+    v.premult = v.premult.index_copy(0, rays, premult)
+    v.alpha = v.alpha.index_copy(0, rays, 1.0 - surf_incl[:, -1] * med_T[:, -1])
 
 
 def _stage_resolve(v: _View) -> None:
@@ -606,7 +607,7 @@ def _stage_noise(v: _View) -> None:
 
 def build_stages(spec: Mapping) -> list[tuple[str, Callable[[_View], None]]]:
     """The renderer of a scene: ``(name, stage)`` pairs chosen from its effects, run in order per view."""
-    r = spec if _is_resolved(spec) else resolve_spec(spec)
+    r = _resolved(spec)
     fx = set(r["effects"])
     stages: list[tuple[str, Callable[[_View], None]]] = []
     stages.append(("antialiasing", _stage_antialiasing) if "antialiasing" in fx else ("rays", _stage_rays))
@@ -627,15 +628,25 @@ def stage_names(spec: Mapping) -> list[str]:
     return [name for name, _ in build_stages(spec)]
 
 
-def _is_resolved(spec: Any) -> bool:
-    return isinstance(spec, dict) and spec.get("_resolved_by") == GENERATOR_VERSION
-
-
 def _resolved(spec: Mapping) -> dict:
-    return spec if _is_resolved(spec) else resolve_spec(spec)
+    return resolve_spec(spec)  # idempotent on an already-resolved spec, and cheap
 
 
 # ============================================================================================ rendering
+@contextmanager
+def _single_thread():
+    """Views are small (a few thousand rays): intra-op threads only add overhead (and contend on a shared
+    machine), and one thread keeps every reduction in a fixed order. The caller's setting is restored."""
+    before = torch.get_num_threads()
+    if before != 1:
+        torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        if before != 1:
+            torch.set_num_threads(before)
+
+
 def render_view(spec: Mapping, c2w: Tensor, key: tuple = ("view", 0), counts: dict | None = None,
                 _cache: dict | None = None) -> dict:
     """Render one camera of a scene.
@@ -660,8 +671,9 @@ def render_view(spec: Mapping, c2w: Tensor, key: tuple = ("view", 0), counts: di
     H, W = scene.spec["cameras"]["resolution"]
     counts = counts if counts is not None else {k: 0 for k in RAY_KINDS}
     v = _View(scene=scene, c2w=torch.as_tensor(c2w, dtype=DT), H=H, W=W, key=tuple(key), counts=counts)
-    for _, stage in stages:
-        stage(v)
+    with _single_thread():
+        for _, stage in stages:
+            stage(v)
     return {
         "rgb": v.rgb.numpy(),
         "alpha": v.alpha_img.numpy(),
@@ -714,8 +726,7 @@ def scene_settings(spec: Mapping) -> dict:
 
 def scene_hash(spec: Mapping) -> str:
     """sha256 of the resolved spec and generator version (hex)."""
-    r = dict(_resolved(spec))
-    r.pop("_resolved_by", None)
+    r = _resolved(spec)
     text = json.dumps({"generator": GENERATOR_VERSION, "spec": r}, sort_keys=True, separators=(",", ":"))
     return hashlib.sha256(text.encode()).hexdigest()
 
@@ -742,7 +753,6 @@ def simulate_scene(spec: Mapping, out_dir: str | Path, progress: bool = False) -
     ray counts, settings, generator version). Same spec -> bit-identical files.
     """
     r = _resolved(spec)
-    public = {k: v for k, v in r.items() if k != "_resolved_by"}
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     poses = camera_poses(r)
@@ -774,12 +784,12 @@ def simulate_scene(spec: Mapping, out_dir: str | Path, progress: bool = False) -
         "views": dict(r["cameras"]["views"]),
         "resolution": list(r["cameras"]["resolution"]),
         "encoding": {
-            "rgb": "straight (un-premultiplied) sRGB-free linear values, 8-bit PNG; background colour where alpha=0",
+            "rgb": "straight (un-premultiplied) values as rendered (no gamma), 8-bit PNG; background colour where alpha=0",
             "alpha": "coverage in [0, 1] (1 opaque hit, 0 no hit, fractional for translucency/media/AA edges)",
             "depth": "float32 .npy, distance t along the unit pixel-centre ray to the first surface where the "
                      "accumulated surface alpha reaches 0.5; 0 where there is none; media ignored",
         },
-        "spec": public,
+        "spec": r,
     })
     STATS["generated"] += 1
     STATS["last_rays"] = dict(counts)
@@ -799,6 +809,7 @@ def ensure_scene(spec: Mapping, cache_dir: str | Path) -> Path:
         return final
     cache.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".tmp-{final.name}-{uuid.uuid4().hex[:6]}-", dir=cache))
+    os.chmod(tmp, 0o755)
     try:
         simulate_scene(r, tmp)
         try:

@@ -1,0 +1,2 @@
+# log(cosh(residual)), overflow-free.
+_target_: nerf_lab.losses.LogCoshLoss

@@ -1,0 +1,1 @@
+"""Datasets: the Blender-format reader and the built-in scene simulator."""

@@ -1,0 +1,106 @@
+"""Render novel views of a trained run: ``python -m nerf_lab.render RUN_DIR POSES_JSON [--out DIR]``.
+
+``POSES_JSON`` is Blender-format (``camera_angle_x`` and ``frames[*].transform_matrix``); it may hold poses
+only, with no images. Optional ``w``/``h`` fields give the image size; otherwise the run's training
+resolution is used. Writes ``<stem>_rgb.png`` and ``<stem>_depth.png`` per pose, and ``depth.json`` with
+the depth colour map's range.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+
+from nerf_lab.cameras import focal_from_fov, rays_from_pose
+from nerf_lab.data.blender import DatasetFormatError, read_transforms
+from nerf_lab.errors import UserInputError
+
+
+def load_system(run_dir: str | Path, checkpoint: str | None = None):
+    """Rebuild a run's NeRFSystem from ``<run>/.hydra/config.yaml`` and load its weights (CPU, eval mode).
+
+    Returns (system, config)."""
+    import hydra
+
+    run_dir = Path(run_dir)
+    recipe = run_dir / ".hydra" / "config.yaml"
+    if not recipe.is_file():
+        raise UserInputError(f"{run_dir} is not a run dir: no .hydra/config.yaml")
+    ckpt = Path(checkpoint) if checkpoint else run_dir / "checkpoints" / "last.ckpt"
+    if not ckpt.is_file():
+        raise UserInputError(f"{run_dir}: no checkpoint at {ckpt}")
+    cfg = OmegaConf.load(recipe)
+    cfg.paths.output_dir = str(run_dir)
+    cfg.system.output_dir = None
+    system = hydra.utils.instantiate(cfg.system)
+    state = torch.load(ckpt, map_location="cpu", weights_only=True)["state_dict"]
+    system.load_state_dict(state, strict=False)
+    return system.eval(), cfg
+
+
+def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int | None = None,
+                 height: int | None = None) -> list[Path]:
+    """Render every frame of a Blender-format poses file. Returns the rgb PNG paths written."""
+    from nerf_lab.visualize import save_depth_png, save_png
+
+    poses_json = Path(poses_json)
+    meta = read_transforms(poses_json)
+    if width is None or height is None:
+        raise UserInputError("image size unknown: give --width/--height or 'w'/'h' in the poses json")
+    focal = focal_from_fov(float(meta["camera_angle_x"]), width)
+    out_dir = Path(out_dir)
+    renders = []
+    for k, frame in enumerate(meta["frames"]):
+        origins, directions = rays_from_pose(torch.tensor(frame["transform_matrix"]), height, width, focal)
+        renders.append((Path(frame.get("file_path", f"r_{k}")).name or f"r_{k}", system.render_views(origins, directions)))
+    hits = torch.cat([out["depth"][out["opacity"] > 0.5] for _, out in renders])
+    depth_range = (float(hits.min()), float(hits.max())) if hits.numel() else (system.sampling.near, system.sampling.far)
+    written = []
+    for stem, out in renders:
+        save_png(out_dir / f"{stem}_rgb.png", out["rgb"])
+        save_depth_png(out_dir / f"{stem}_depth.png", out["depth"], out["opacity"], depth_range)
+        written.append(out_dir / f"{stem}_rgb.png")
+    (out_dir / "depth.json").write_text(json.dumps({"depth_png_range": list(depth_range), "colormap": "turbo"}))
+    return written
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m nerf_lab.render", description=__doc__.split("\n\n")[0])
+    parser.add_argument("run", help="a run dir written by train.py (holds .hydra/ and checkpoints/)")
+    parser.add_argument("poses", help="a Blender-format transforms json (poses only is fine)")
+    parser.add_argument("--out", help="output dir (default: <run>/novel_views/<poses file stem>)")
+    parser.add_argument("--checkpoint", help="checkpoint file (default: <run>/checkpoints/last.ckpt)")
+    parser.add_argument("--width", type=int, help="image width (default: the json's 'w', else the run's training width)")
+    parser.add_argument("--height", type=int, help="image height (default: the json's 'h', else square)")
+    args = parser.parse_args(argv)
+    try:
+        system, cfg = load_system(args.run, args.checkpoint)
+        meta = read_transforms(args.poses)
+        width = args.width or meta.get("w") or _training_width(args.run)
+        height = args.height or meta.get("h") or width
+        out = args.out or Path(args.run) / "novel_views" / Path(args.poses).stem
+        with torch.no_grad():
+            written = render_poses(system, args.poses, out, int(width), int(height))
+    except (UserInputError, DatasetFormatError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    print(f"wrote {len(written)} views ({width}x{height}, rgb + depth) to {out}")
+    return 0
+
+
+def _training_width(run_dir: str | Path) -> int | None:
+    metrics = Path(run_dir) / "metrics.json"
+    if metrics.is_file():
+        width = json.loads(metrics.read_text()).get("image_size", [None, None])[1]
+        if width:
+            return int(width)
+    return None
+
+
+if __name__ == "__main__":
+    sys.exit(main())

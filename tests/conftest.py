@@ -1,0 +1,42 @@
+"""Shared fixtures: the real Hydra config composed and shrunk, and a scene cache per test session."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from omegaconf import DictConfig, open_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF_DIR = ROOT / "conf"
+sys.path.insert(0, str(Path(__file__).parent))
+
+#: Overrides that make a run take seconds: the small model, few steps, few views.
+TINY = ["model=small", "debug=fast", "model.n_coarse=8", "model.n_fine=8", "model.micro_batch=128",
+        "data.batch_size=256"]
+
+
+@pytest.fixture(scope="session")
+def scene_cache(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("scene_cache")
+    os.environ["NERF_LAB_CACHE"] = str(path)
+    return path
+
+
+def compose_train(overrides: list[str], output_dir: Path) -> DictConfig:
+    """The real `train` config with ``overrides``, writing into ``output_dir``."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(CONF_DIR), version_base="1.3"):
+        cfg = compose("train", overrides=[*overrides, f"paths.output_dir={output_dir}"])
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(output_dir)
+    return cfg
+
+
+@pytest.fixture
+def tiny_cfg(tmp_path, scene_cache) -> DictConfig:
+    return compose_train([*TINY, f"paths.cache_dir={scene_cache}"], tmp_path / "run")

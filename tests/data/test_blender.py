@@ -1,0 +1,44 @@
+"""The Blender-format reader on a real-sized layout (800x800 RGBA, camera_angle_x) made in the test."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from blender_layout import CAMERA_ANGLE_X, write_sphere_scene
+
+from nerf_lab.cameras import focal_from_fov
+from nerf_lab.data.blender import DatasetFormatError, load_split
+
+
+@pytest.fixture(scope="module")
+def lego_like(tmp_path_factory):
+    return write_sphere_scene(tmp_path_factory.mktemp("blender"), size=800, views={"train": 2, "val": 1, "test": 1})
+
+
+def test_reads_resizes_and_scales_focal(lego_like):
+    views = load_split(lego_like, "train", resolution=100, background=(1.0, 1.0, 1.0))
+    assert views.images.shape == (2, 100, 100, 3) and views.poses.shape == (2, 4, 4)
+    assert views.focal == pytest.approx(focal_from_fov(CAMERA_ANGLE_X, 800) / 8)
+    # corners are empty (alpha 0) and come out as the white background; the centre is the sphere
+    torch.testing.assert_close(views.images[0, 0, 0], torch.ones(3))
+    assert float(views.alphas[0, 50, 50]) == pytest.approx(1.0)
+    assert float(views.images[0, 50, 50, 2]) < 0.5
+    black = load_split(lego_like, "train", resolution=100, background=(0.0, 0.0, 0.0))
+    torch.testing.assert_close(black.images[0, 0, 0], torch.zeros(3))
+
+
+def test_missing_file_and_field_name_them(lego_like, tmp_path):
+    with pytest.raises(DatasetFormatError, match="transforms_train.json: file not found"):
+        load_split(tmp_path, "train")
+    meta = json.loads((lego_like / "transforms_val.json").read_text())
+    del meta["camera_angle_x"]
+    (tmp_path / "transforms_val.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetFormatError, match="transforms_val.json: missing field 'camera_angle_x'"):
+        load_split(tmp_path, "val")
+    meta = json.loads((lego_like / "transforms_test.json").read_text())
+    meta["frames"][0]["file_path"] = "./test/missing"
+    (tmp_path / "transforms_test.json").write_text(json.dumps(meta))
+    with pytest.raises(DatasetFormatError, match="image './test/missing' not found"):
+        load_split(tmp_path, "test")

@@ -1,0 +1,83 @@
+"""End-to-end: the composed Hydra config trains, resumes, and its run renders novel views."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from conftest import ROOT, TINY
+
+from nerf_lab.run import train
+
+
+def run_cli(args: list[str], cwd: Path, cache: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "NERF_LAB_CACHE": str(cache)}
+    return subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=600)
+
+
+def test_fast_dev_run_through_the_composed_config(tiny_cfg, tmp_path):
+    tiny_cfg.trainer.fast_dev_run = True
+    metrics, objects = train(tiny_cfg)
+    assert objects["trainer"].global_step == 1
+    out = Path(tiny_cfg.paths.output_dir)
+    written = json.loads((out / "metrics.json").read_text())
+    assert written["status"] == "ok"
+    assert written["quality"]["test_views"] == 1  # fast_dev_run tests one batch
+    assert 0.0 < written["quality"]["test"]["psnr"] < 100.0
+    for key in ("train_wall_s", "steps", "rays_per_s", "peak_rss_mb", "render_s_per_image", "parameters"):
+        assert written["cost"][key] is not None, key
+    assert written["config"]["system"]["coarse_field"]["depth"] == 2
+    assert (out / "renders" / "test" / "r_0_rgb.png").is_file()
+    assert (out / "renders" / "test" / "r_0_depth.png").is_file()
+    assert (out / "renders" / "test" / "r_0_opacity.png").is_file()
+    assert (out / "turntable.gif").is_file()
+
+
+def test_cli_trains_resumes_with_its_config_and_renders_novel_views(tmp_path, scene_cache):
+    first, second = tmp_path / "first", tmp_path / "second"
+    done = run_cli(["train.py", *TINY, f"hydra.run.dir={first}"], ROOT, scene_cache)
+    assert done.returncode == 0, done.stderr[-3000:]
+    ckpt = first / "checkpoints" / "last.ckpt"
+    assert torch.load(ckpt, map_location="cpu", weights_only=True)["global_step"] == 5
+    # resume: no model override given, the run keeps the first run's (small) model and continues the count
+    done = run_cli(["train.py", f"ckpt_path={ckpt}", "trainer.max_steps=8", f"hydra.run.dir={second}"], ROOT, scene_cache)
+    assert done.returncode == 0, done.stderr[-3000:]
+    resumed = json.loads((second / "metrics.json").read_text())
+    assert resumed["config"]["system"]["coarse_field"]["depth"] == 2
+    assert resumed["cost"]["steps"] == 8
+    assert torch.load(second / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["global_step"] == 8
+
+    # novel views from a poses-only json
+    test_meta = json.loads(next(scene_cache.glob("scenes/default-*/transforms_test.json")).read_text())
+    poses = {"camera_angle_x": test_meta["camera_angle_x"], "w": 20, "h": 16,
+             "frames": [{"transform_matrix": f["transform_matrix"]} for f in test_meta["frames"][:3]]}
+    (tmp_path / "poses.json").write_text(json.dumps(poses))
+    done = run_cli(["-m", "nerf_lab.render", str(second), str(tmp_path / "poses.json"), "--out", str(tmp_path / "nv")],
+                   ROOT, scene_cache)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert sorted(p.name for p in (tmp_path / "nv").glob("*_rgb.png")) == ["r_0_rgb.png", "r_1_rgb.png", "r_2_rgb.png"]
+    assert len(list((tmp_path / "nv").glob("*_depth.png"))) == 3
+    import imageio.v3 as iio
+    assert iio.imread(tmp_path / "nv" / "r_0_rgb.png").shape == (16, 20, 3)
+
+
+def test_bad_input_is_one_line_not_a_traceback(tmp_path, scene_cache):
+    done = run_cli(["train.py", "data=blender", f"data.root={tmp_path / 'nowhere'}", f"hydra.run.dir={tmp_path / 'r'}"],
+                   ROOT, scene_cache)
+    assert done.returncode == 2
+    assert "error:" in done.stderr and "transforms_train.json" in done.stderr
+    assert "Traceback" not in done.stderr
+
+
+@pytest.mark.slow
+def test_multirun_sweeps_models(tmp_path, scene_cache):
+    done = run_cli(["train.py", "-m", *[o for o in TINY if not o.startswith("model=")], "model=small,fast",
+                    f"hydra.sweep.dir={tmp_path / 'sweep'}"], ROOT, scene_cache)
+    assert done.returncode == 0, done.stderr[-3000:]
+    for job in ("0", "1"):
+        assert json.loads((tmp_path / "sweep" / job / "metrics.json").read_text())["status"] == "ok"
