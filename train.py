@@ -2,28 +2,26 @@
 
 from __future__ import annotations
 
-import sys
-
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from nerf_lab.cli import report_user_errors
-
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
+    from nerf_lab.cli import exit_on_user_error
     from nerf_lab.run import resume_config, run_or_record_failure
 
     hydra_cfg = HydraConfig.get()
-    if cfg.get("ckpt_path"):
-        cfg = resume_config(cfg, list(hydra_cfg.overrides.task))
-        OmegaConf.save(cfg, f"{hydra_cfg.runtime.output_dir}/.hydra/config.yaml")
-    metrics = run_or_record_failure(cfg, in_multirun=hydra_cfg.mode == RunMode.MULTIRUN)
+    with exit_on_user_error():
+        if cfg.get("ckpt_path"):
+            cfg = resume_config(cfg, list(hydra_cfg.overrides.task))
+            OmegaConf.save(cfg, f"{hydra_cfg.runtime.output_dir}/.hydra/config.yaml")
+        metrics = run_or_record_failure(cfg, in_multirun=hydra_cfg.mode == RunMode.MULTIRUN)
     # the value a Hydra sweeper optimises
     return None if metrics is None else metrics["quality"]["test"].get("psnr")
 
 
 if __name__ == "__main__":
-    sys.exit(report_user_errors(main))
+    main()

@@ -43,4 +43,4 @@ system:
   micro_batch: ${model.micro_batch}
   render_chunk: 4096
   output_dir: ${paths.output_dir}
-  turntable_frames: 40
+  turntable_frames: 30

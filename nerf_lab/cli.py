@@ -3,23 +3,18 @@
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Iterator
+from contextlib import contextmanager
 
-from hydra.errors import InstantiationException
 
-
-def _user_error(err: BaseException) -> BaseException | None:
+def user_error(err: BaseException) -> BaseException | None:
+    """The user-input error behind ``err`` (following its causes), or None for a genuine failure."""
     from nerf_lab.data.blender import DatasetFormatError
+    from nerf_lab.data.simulator import SceneSpecError
     from nerf_lab.errors import UserInputError
 
-    user_types: tuple[type[BaseException], ...] = (DatasetFormatError, UserInputError, FileNotFoundError)
-    try:
-        from nerf_lab.data.simulator import SceneSpecError
-
-        user_types += (SceneSpecError,)
-    except ImportError:
-        pass
-    seen = err
+    user_types = (DatasetFormatError, UserInputError, SceneSpecError, FileNotFoundError)
+    seen: BaseException | None = err
     while seen is not None:
         if isinstance(seen, user_types):
             return seen
@@ -27,16 +22,15 @@ def _user_error(err: BaseException) -> BaseException | None:
     return None
 
 
-def report_user_errors(entry: Callable[[], object]) -> int:
-    """Run ``entry``; a user input error becomes ``error: <message>`` and exit code 2."""
+@contextmanager
+def exit_on_user_error() -> Iterator[None]:
+    """Turn a user-input error into ``error: <message>`` on stderr and exit status 2 (no traceback);
+    anything else propagates."""
     try:
-        entry()
-    except (Exception, SystemExit) as err:  # noqa: BLE001
-        if isinstance(err, SystemExit):
-            raise
-        cause = _user_error(err)
+        yield
+    except Exception as err:
+        cause = user_error(err)
         if cause is None:
             raise
         print(f"error: {cause}", file=sys.stderr)
-        return 2
-    return 0
+        raise SystemExit(2) from None

@@ -11,6 +11,11 @@ from torch import Tensor, nn
 from nerf_lab.encoding import FrequencyEncoding
 
 
+def _at_least_float32(x: Tensor) -> Tensor:
+    """bf16 MLP outputs back to float32 for the heads' activations; float64 stays float64."""
+    return x.to(torch.promote_types(x.dtype, torch.float32))
+
+
 class NeRFField(nn.Module):
     """The MLP of Mildenhall et al. (2020), fig. 7, with the layout taken from the constructor.
 
@@ -71,7 +76,7 @@ class NeRFField(nn.Module):
         return h
 
     def _density(self, h: Tensor) -> Tensor:
-        raw = self.density_head(h).squeeze(-1).float()
+        raw = _at_least_float32(self.density_head(h).squeeze(-1))
         return F.relu(raw) if self.density_activation == "relu" else F.softplus(raw)
 
     def density(self, positions: Tensor) -> Tensor:
@@ -93,7 +98,7 @@ class NeRFField(nn.Module):
             directions: (n_rays, 3) unit view directions, one per ray.
 
         Returns:
-            rgb: (n_rays, n_samples, 3) in [0, 1], float32; sigma: (n_rays, n_samples), float32, >= 0.
+            rgb: (n_rays, n_samples, 3) in [0, 1]; sigma: (n_rays, n_samples), >= 0; float32 (float64 for a float64 field).
         """
         assert positions.ndim == 3 and positions.shape[-1] == 3, f"positions: expected (R, S, 3), got {tuple(positions.shape)}"
         assert directions.shape == (positions.shape[0], 3), f"directions: expected ({positions.shape[0]}, 3), got {tuple(directions.shape)}"
@@ -102,5 +107,5 @@ class NeRFField(nn.Module):
         if self.use_viewdirs:
             view = self.view_direction(self.direction_encoding(directions))  # (R, W/2), once per ray
             h = F.relu(self.view_feature(self.feature(h)) + view[:, None, :], inplace=True)
-        rgb = torch.sigmoid(self.rgb_head(h).float())
+        rgb = torch.sigmoid(_at_least_float32(self.rgb_head(h)))
         return rgb, sigma

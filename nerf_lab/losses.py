@@ -47,9 +47,16 @@ class HuberLoss(PhotometricLoss):
 
 
 def log_cosh(x: Tensor) -> Tensor:
-    """log(cosh(x)) in the overflow-free form ``|x| + softplus(−2|x|) − log 2``; its gradient is tanh(x)."""
+    """log(cosh(x)), overflow- and cancellation-free; its gradient is tanh(x).
+
+    ``log1p(2 sinh²(|x|/2))`` (= log cosh x) for |x| < 10, accurate to relative precision for tiny residuals
+    (≈ x²/2), and ``|x| + softplus(−2|x|) − log 2`` beyond, which never overflows. The small branch's input
+    is clamped so that neither branch's gradient is inf/NaN where it is not selected.
+    """
     a = x.abs()
-    return a + F.softplus(-2.0 * a) - math.log(2.0)
+    small = a.clamp(max=10.0)
+    return torch.where(a < 10.0, torch.log1p(2.0 * torch.sinh(0.5 * small) ** 2),
+                       a + F.softplus(-2.0 * a) - math.log(2.0))
 
 
 class LogCoshLoss(PhotometricLoss):

@@ -32,10 +32,14 @@ def ssim(pred: Tensor, target: Tensor) -> Tensor:
     if min(pred.shape[-2:]) < 11:
         raise ValueError(f"SSIM needs images of at least 11x11 pixels, got {tuple(pred.shape[-2:])}")
     with torch.autocast(device_type=pred.device.type, enabled=False):
-        return structural_similarity_index_measure(
+        # torchmetrics reflect-pads the image and (in recent versions) averages the whole padded-SAME map;
+        # the NeRF convention is VALID windows only, so crop the map's 5-pixel border before the mean.
+        _, full = structural_similarity_index_measure(
             pred.float(), target.float(), gaussian_kernel=True, sigma=1.5, kernel_size=11,
-            data_range=1.0, k1=0.01, k2=0.03,
+            data_range=1.0, k1=0.01, k2=0.03, return_full_image=True,
         )
+        assert full.shape[-2:] == pred.shape[-2:], f"unexpected SSIM map shape {tuple(full.shape)}"
+        return full[..., 5:-5, 5:-5].mean()
 
 
 def depth_errors(pred_depth: Tensor, true_depth: Tensor, pred_opacity: Tensor, true_alpha: Tensor) -> dict:

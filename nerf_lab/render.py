@@ -17,7 +17,8 @@ import torch
 from omegaconf import OmegaConf
 
 from nerf_lab.cameras import focal_from_fov, rays_from_pose
-from nerf_lab.data.blender import DatasetFormatError, read_transforms
+from nerf_lab.cli import exit_on_user_error
+from nerf_lab.data.blender import read_transforms
 from nerf_lab.errors import UserInputError
 
 
@@ -78,7 +79,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--width", type=int, help="image width (default: the json's 'w', else the run's training width)")
     parser.add_argument("--height", type=int, help="image height (default: the json's 'h', else square)")
     args = parser.parse_args(argv)
-    try:
+    with exit_on_user_error():
         system, cfg = load_system(args.run, args.checkpoint)
         meta = read_transforms(args.poses)
         width = args.width or meta.get("w") or _training_width(args.run)
@@ -86,9 +87,6 @@ def main(argv: list[str] | None = None) -> int:
         out = args.out or Path(args.run) / "novel_views" / Path(args.poses).stem
         with torch.no_grad():
             written = render_poses(system, args.poses, out, int(width), int(height))
-    except (UserInputError, DatasetFormatError) as err:
-        print(f"error: {err}", file=sys.stderr)
-        return 2
     print(f"wrote {len(written)} views ({width}x{height}, rgb + depth) to {out}")
     return 0
 

@@ -24,7 +24,8 @@ def composite(
     background: Tensor | None = None,
     last_delta: float = LAST_DELTA,
 ) -> dict[str, Tensor]:
-    """Alpha-composite samples along each ray (NeRF eq. 3), in float32 whatever the enclosing autocast.
+    """Alpha-composite samples along each ray (NeRF eq. 3), in float32 whatever the enclosing autocast
+    (float64 when sigma or t is float64, so it can be gradchecked).
 
     alpha_i = 1 − exp(−σ_i δ_i) computed as ``-expm1(-σδ)``; transmittance T_i = exp(−Σ_{j<i} σ_j δ_j)
     from an exclusive cumulative sum in log space (no product of (1 − alpha), no epsilon). Densities are
@@ -39,12 +40,14 @@ def composite(
 
     Returns:
         dict with ``weights`` (n_rays, n_samples), ``opacity`` (n_rays,), ``depth`` (n_rays,) — the
-        expected depth of the absorbed part, normalised by opacity (t[:, -1] where nothing is absorbed) —
-        and ``rgb`` (n_rays, 3) when rgb is given.
+        expected depth of the absorbed part, normalised by opacity (t[:, -1] where nothing is absorbed, or
+        too little to normalise by: opacity <= sqrt of the dtype's smallest normal, ~1e-19 in float32) — and
+        ``rgb`` (n_rays, 3) when rgb is given.
     """
     assert sigma.shape == t.shape and sigma.ndim == 2, f"sigma and t must be (R, S), got {tuple(sigma.shape)}, {tuple(t.shape)}"
     with torch.autocast(device_type=sigma.device.type, enabled=False):
-        sigma, t = sigma.float().clamp(0.0, MAX_DENSITY), t.float()
+        dtype = torch.promote_types(torch.promote_types(sigma.dtype, t.dtype), torch.float32)
+        sigma, t = sigma.to(dtype).clamp(0.0, MAX_DENSITY), t.to(dtype)
         delta = torch.cat([t[:, 1:] - t[:, :-1], torch.full_like(t[:, :1], last_delta)], dim=-1).clamp_min(0.0)
         optical_depth = sigma * delta
         alpha = -torch.expm1(-optical_depth)
@@ -53,7 +56,8 @@ def composite(
         opacity = weights.sum(dim=-1)
         if not bool(torch.isfinite(opacity).all()):
             raise FloatingPointError("non-finite density from the field (NaN): cannot composite")
-        safe = opacity > 0
+        # too little absorbed to normalise by: opacity² would underflow and the depth gradient overflow
+        safe = opacity > torch.finfo(opacity.dtype).tiny ** 0.5
         depth = torch.where(
             safe, (weights * t).sum(dim=-1) / torch.where(safe, opacity, 1.0), t[:, -1]
         )
@@ -61,7 +65,7 @@ def composite(
         out = {"weights": weights, "opacity": opacity, "depth": depth}
         if rgb is not None:
             assert rgb.shape == (*sigma.shape, 3), f"rgb must be {(*sigma.shape, 3)}, got {tuple(rgb.shape)}"
-            color = (weights[..., None] * rgb.float()).sum(dim=-2)
+            color = (weights[..., None] * rgb.to(dtype)).sum(dim=-2)
             if background is not None:
                 color = color + (1.0 - opacity)[:, None] * background.to(color)
             out["rgb"] = color

@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-CONF_DIR = Path(__file__).resolve().parents[1] / "conf"
+from nerf_lab.data.scenes import CONF_DIR
+from nerf_lab.data.scenes import scene_names as library_scenes
 
 
 def compose(overrides: Sequence[str] = ()):
@@ -26,10 +27,6 @@ def compose(overrides: Sequence[str] = ()):
 
     with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
         return hydra_compose(config_name="simulate", overrides=list(overrides))
-
-
-def library_scenes() -> list[str]:
-    return sorted(p.stem for p in (CONF_DIR / "scene").glob("*.yaml"))
 
 
 def _label_font(size: int):

@@ -81,3 +81,31 @@ def test_multirun_sweeps_models(tmp_path, scene_cache):
     assert done.returncode == 0, done.stderr[-3000:]
     for job in ("0", "1"):
         assert json.loads((tmp_path / "sweep" / job / "metrics.json").read_text())["status"] == "ok"
+
+
+@pytest.mark.parametrize("experiment", sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml")))
+def test_every_experiment_config_runs(experiment, tmp_path, scene_cache):
+    from conftest import compose_train
+
+    cfg = compose_train([f"experiment={experiment}", "debug=fast", "model.n_coarse=8", "model.n_fine=8",
+                         "data.batch_size=256", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
+    cfg.trainer.fast_dev_run = True
+    cfg.system.lpips_nets = []
+    metrics, objects = train(cfg)
+    assert objects["trainer"].global_step == 1
+    assert metrics["status"] == "ok"
+
+
+def test_trains_on_a_blender_layout(tmp_path, scene_cache):
+    from blender_layout import write_sphere_scene
+    from conftest import compose_train
+
+    root = write_sphere_scene(tmp_path / "lego_like", size=800, views={"train": 2, "val": 1, "test": 1})
+    cfg = compose_train([*TINY, "data=blender", f"data.root={root}", "data.resolution=40"], tmp_path / "run")
+    cfg.trainer.fast_dev_run = True
+    cfg.system.lpips_nets = []
+    metrics, objects = train(cfg)
+    assert metrics["image_size"] == [40, 40]
+    assert metrics["config"]["system"]["fine_field"]["use_viewdirs"] is True  # real data: view directions on
+    assert metrics["config"]["settings_source"]["data.near"] == "config"
+    assert objects["datamodule"].splits["train"].images.shape == (2, 40, 40, 3)

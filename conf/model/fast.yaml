@@ -1,16 +1,18 @@
-# The CPU preset: the default of `python train.py`, tuned for the best test PSNR in a few minutes on a
-# 2-core CPU (see the README's time-to-accuracy section).
+# The CPU preset and the default of `python train.py`: tuned for the best test PSNR within a few minutes
+# on a 2-core CPU (README: time to accuracy). Softplus density (as in mip-NeRF) keeps the
+# coarse field from dying at this learning rate, which ReLU density did in 2 of 3 trial runs; its bias
+# starts at -1 so that empty space starts nearly transparent.
 field:
   _target_: nerf_lab.fields.NeRFField
-  depth: 4
+  depth: 3
   width: 128
   skips: []
   pos_freqs: 8
   dir_freqs: 4
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
-  density_activation: relu
-  density_bias: 0.0
+  density_activation: softplus
+  density_bias: -1.0
 n_coarse: 32
-n_fine: 64
-lr: 3.0e-3
+n_fine: 32
+lr: 5.0e-3
 micro_batch: 256

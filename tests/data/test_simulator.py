@@ -468,3 +468,27 @@ def test_nested_transform_block_is_the_same_object():
     assert resolve_spec(nested) == resolve_spec(flat)
     with pytest.raises(SceneSpecError, match=r"objects\[0\]\.transform"):
         resolve_spec(one_object_spec({"type": "box", "transform": {"scale": 2}}))
+
+
+def test_nerf_compositing_of_true_densities_agrees_with_the_simulator():
+    """Feed the NeRF compositing code the true density of a Gaussian blob, densely sampled along each
+    pixel's ray: its opacity matches the simulator's closed-form alpha to 1e-3 over the whole image."""
+    from nerf_lab.cameras import focal_from_fov, rays_from_pose
+    from nerf_lab.rendering import composite
+
+    peak, s, res = 3.0, 0.25, 9
+    spec = one_object_spec(
+        {"type": "sphere", "radius": 0.1, "position": [0.0, 40.0, 0.0]}, res=res,
+        effects=["volume"],
+        media=[{"type": "gaussian", "center": [0.1, 0.05, 0.0], "sigma": s, "density": peak}],
+    )
+    pose = pose_on_x(3.0)
+    simulated = render_view(spec, pose)["alpha"]
+    resolved = resolve_spec(spec)
+    origins, dirs = rays_from_pose(pose, res, res, focal_from_fov(resolved["cameras"]["camera_angle_x"], res))
+    origins, dirs = origins.reshape(-1, 3).double(), dirs.reshape(-1, 3).double()
+    t = torch.linspace(1.0, 5.0, 4000, dtype=torch.float64).expand(origins.shape[0], -1)
+    points = origins[:, None] + dirs[:, None] * t[..., None]
+    sigma = peak * torch.exp(-((points - torch.tensor([0.1, 0.05, 0.0], dtype=torch.float64)) ** 2).sum(-1) / (2 * s * s))
+    opacity = composite(None, sigma, t, last_delta=0.0)["opacity"].reshape(res, res)
+    np.testing.assert_allclose(opacity.numpy(), np.asarray(simulated), atol=1e-3)
