@@ -44,3 +44,8 @@ system:
   render_chunk: 4096
   output_dir: ${paths.output_dir}
   turntable_frames: 30
+  # LPIPS backbones for the test metrics, and optional weight files (README: Metrics)
+  lpips_nets: [alex, vgg]
+  lpips_weights:
+    alex: null
+    vgg: null

@@ -20,16 +20,15 @@ import tempfile
 import time
 from pathlib import Path
 
-import yaml
 
+from nerf_lab.data.scenes import load_scene_spec
 from nerf_lab.data.simulator import EFFECTS, camera_poses, render_view, resolve_spec, simulate_scene
 
-SCENE_DIR = Path(__file__).resolve().parents[1] / "conf" / "scene"
 ORDER = ("lambert", "specular", "shadows", "translucency", "antialiasing", "noise", "volume")
 
 
 def load(name: str) -> dict:
-    return yaml.safe_load((SCENE_DIR / f"{name}.yaml").read_text())
+    return load_scene_spec(name)
 
 
 def with_effects(spec: dict, effects: list[str]) -> dict:

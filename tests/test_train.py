@@ -36,6 +36,35 @@ def test_fast_dev_run_through_the_composed_config(tiny_cfg, tmp_path):
     assert (out / "renders" / "test" / "r_0_depth.png").is_file()
     assert (out / "renders" / "test" / "r_0_opacity.png").is_file()
     assert (out / "turntable.gif").is_file()
+    # metric networks were loaded for the test pass but are not part of the model or its checkpoints
+    assert written["quality"]["metric_sources"]["lpips_alex"]["available"] is True
+    assert all(k.startswith(("coarse_field.", "fine_field.")) for k in objects["system"].state_dict())
+
+
+def test_lpips_missing_weights_give_null_with_a_reason(tiny_cfg, monkeypatch, caplog):
+    import nerf_lab.lpips
+
+    monkeypatch.setattr(nerf_lab.lpips, "load_lpips", lambda net, path=None: (None, f"no {net} weights here"))
+    tiny_cfg.trainer.fast_dev_run = True
+    metrics, _ = train(tiny_cfg)
+    assert metrics["quality"]["test"]["lpips_alex"] is None and metrics["quality"]["test"]["lpips_vgg"] is None
+    assert metrics["quality"]["metric_sources"]["lpips_vgg"] == {"available": False, "reason": "no vgg weights here"}
+    assert "no alex weights here" in caplog.text
+
+
+def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
+    from conftest import compose_train
+
+    from nerf_lab.run import derive_settings
+
+    glossy = derive_settings(compose_train(["data.scene=glossy", "data.near=2.0"], tmp_path))
+    assert glossy.model.field.use_viewdirs is True  # specular highlights are view-dependent
+    assert glossy.data.near == 2.0 and glossy.data.far > 4.0
+    assert glossy.settings_source == {"data.background": "scene", "data.near": "config", "data.far": "scene",
+                                      "model.field.use_viewdirs": "scene"}
+    default = derive_settings(compose_train([], tmp_path))
+    assert default.model.field.use_viewdirs is False and list(default.data.background) == [1.0, 1.0, 1.0]
+    assert 2.5 < default.system.near < default.system.far < 5.5  # the system sees the derived values
 
 
 def test_cli_trains_resumes_with_its_config_and_renders_novel_views(tmp_path, scene_cache):

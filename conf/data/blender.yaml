@@ -14,4 +14,3 @@ patch_size: 32
 n_patches: 1
 val_views: 4
 test_views: 25
-seed: ${seed}

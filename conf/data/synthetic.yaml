@@ -13,4 +13,3 @@ patch_size: 32
 n_patches: 1
 val_views: null
 test_views: null
-seed: ${seed}

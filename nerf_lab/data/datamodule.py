@@ -37,27 +37,25 @@ class RayBatches(Dataset):
 
 class PatchBatches(Dataset):
     """``n_patches`` random P×P pixel patches from random training views per item, for losses that need
-    image structure (SSIM). Item k of an epoch is drawn from a generator seeded by (seed, k), so a batch
-    is reproducible. Returned rays are laid out (n_patches * P * P) in row-major patch order."""
+    image structure (SSIM), drawn from torch's global generator (seeded by the run's seed). Returned rays
+    are laid out (n_patches * P * P) in row-major patch order."""
 
     def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor, patch_size: int, n_patches: int,
-                 n_batches: int, seed: int = 0) -> None:
+                 n_batches: int) -> None:
         n, height, width, _ = rgb.shape
         if patch_size > min(height, width):
             raise ValueError(f"patch_size {patch_size} exceeds the image size {height}x{width}")
         self.origins, self.directions, self.rgb = origins, directions, rgb
-        self.patch_size, self.n_patches, self.n_batches, self.seed = patch_size, n_patches, n_batches, seed
-        self.epoch = 0
+        self.patch_size, self.n_patches, self.n_batches = patch_size, n_patches, n_batches
 
     def __len__(self) -> int:
         return self.n_batches
 
     def __getitem__(self, k: int) -> dict[str, Tensor]:
         n, height, width, _ = self.rgb.shape
-        gen = torch.Generator().manual_seed(hash((self.seed, self.epoch, k)) % (2**63))
-        view = torch.randint(n, (self.n_patches,), generator=gen)
-        top = torch.randint(height - self.patch_size + 1, (self.n_patches,), generator=gen)
-        left = torch.randint(width - self.patch_size + 1, (self.n_patches,), generator=gen)
+        view = torch.randint(n, (self.n_patches,))
+        top = torch.randint(height - self.patch_size + 1, (self.n_patches,))
+        left = torch.randint(width - self.patch_size + 1, (self.n_patches,))
         offs = torch.arange(self.patch_size)
         rows = (top[:, None] + offs)[:, :, None].expand(-1, -1, self.patch_size)
         cols = (left[:, None] + offs)[:, None, :].expand(-1, self.patch_size, -1)
@@ -116,7 +114,6 @@ class NeRFDataModule(pl.LightningDataModule):
         n_patches: int = 1,
         val_views: int | None = None,
         test_views: int | None = None,
-        seed: int = 0,
     ) -> None:
         super().__init__()
         if (root is None) == (scene is None):
@@ -128,7 +125,7 @@ class NeRFDataModule(pl.LightningDataModule):
         self.near, self.far = float(near), float(far)
         self.batch_size, self.batch_mode = batch_size, batch_mode
         self.patch_size, self.n_patches = patch_size, n_patches
-        self.val_views, self.test_views, self.seed = val_views, test_views, seed
+        self.val_views, self.test_views = val_views, test_views
         self.splits: dict[str, ViewSet] = {}
 
     @property
@@ -165,7 +162,7 @@ class NeRFDataModule(pl.LightningDataModule):
             n_rays = images.shape[0] * images.shape[1] * images.shape[2]
             per_batch = self.n_patches * self.patch_size**2
             dataset = PatchBatches(self.train_origins, self.train_directions, images, self.patch_size,
-                                   self.n_patches, max(1, n_rays // per_batch), self.seed)
+                                   self.n_patches, max(1, n_rays // per_batch))
             return DataLoader(dataset, batch_size=None, shuffle=False, collate_fn=_unbatched)
         dataset = RayBatches(self.train_origins, self.train_directions, images)
         sampler = BatchSampler(RandomSampler(dataset), batch_size=self.batch_size, drop_last=True)
