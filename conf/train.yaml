@@ -27,7 +27,7 @@ optimizer:
 
 system:
   _target_: nerf_lab.system.NeRFSystem
-  coarse_field: ${model.field}
+  coarse_field: ${model.coarse_field}
   fine_field: ${model.field}
   loss: ${loss}
   optimizer: ${optimizer}
@@ -43,7 +43,7 @@ system:
   micro_batch: ${model.micro_batch}
   render_chunk: 4096
   output_dir: ${paths.output_dir}
-  turntable_frames: 30
+  turntable_frames: 24
   # LPIPS backbones for the test metrics, and optional weight files (README: Metrics)
   lpips_nets: [alex, vgg]
   lpips_weights:

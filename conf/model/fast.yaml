@@ -12,6 +12,18 @@ field:
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_activation: softplus
   density_bias: -1.0
+# The coarse pass only has to find the surfaces for the importance samples: a smaller field does that,
+# and the fine field gets most of the compute.
+coarse_field:
+  _target_: nerf_lab.fields.NeRFField
+  depth: 2
+  width: 64
+  skips: []
+  pos_freqs: 8
+  dir_freqs: 4
+  use_viewdirs: ${model.field.use_viewdirs}
+  density_activation: softplus
+  density_bias: -1.0
 n_coarse: 32
 n_fine: 32
 lr: 5.0e-3

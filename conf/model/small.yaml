@@ -9,6 +9,7 @@ field:
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_activation: relu
   density_bias: 0.0
+coarse_field: ${model.field}   # the coarse pass uses the same architecture
 n_coarse: 32
 n_fine: 32
 lr: 2.0e-3
