@@ -1,6 +1,6 @@
 _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
-max_steps: 3000
+max_steps: 2750
 accelerator: auto
 devices: 1
 precision: bf16-mixed
