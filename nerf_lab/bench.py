@@ -51,7 +51,7 @@ CASES = {
     "paper": Case("paper 8x256, 64+128", 8, 256, (4,), 10, 4, True, 64, 128),
     "paper64": Case("paper 8x256, 64+64", 8, 256, (4,), 10, 4, True, 64, 64),
     "small": Case("small 2x128, 32+32", 2, 128, (), 10, 4, True, 32, 32, micro_batch=256),
-    "fast": Case("fast (default) 3x128, 32+32", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256),
+    "fast": Case("3x128, 32+32 (the fast preset's fine field)", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256),
 }
 
 

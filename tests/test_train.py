@@ -138,3 +138,18 @@ def test_trains_on_a_blender_layout(tmp_path, scene_cache):
     assert metrics["config"]["system"]["fine_field"]["use_viewdirs"] is True  # real data: view directions on
     assert metrics["config"]["settings_source"]["data.near"] == "config"
     assert objects["datamodule"].splits["train"].images.shape == (2, 40, 40, 3)
+
+
+@pytest.mark.parametrize("loss", sorted(p.stem for p in (ROOT / "conf" / "loss").glob("*.yaml")))
+def test_every_loss_trains(loss, tmp_path, scene_cache):
+    from conftest import compose_train
+
+    cfg = compose_train([*TINY, f"loss={loss}", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
+    cfg.trainer.max_steps = 3
+    cfg.system.lpips_nets = []
+    metrics, objects = train(cfg)
+    assert objects["trainer"].global_step == 3 and metrics["status"] == "ok"
+    logged = (tmp_path / "run" / "logs" / "metrics.csv").read_text().splitlines()[0]
+    assert "train/loss/rgb_coarse" in logged and "train/loss/rgb_fine" in logged
+    if loss == "ssim":  # SSIM switched the data module to patch batches
+        assert objects["datamodule"].batch_mode == "patches"
