@@ -153,3 +153,12 @@ def test_every_loss_trains(loss, tmp_path, scene_cache):
     assert "train/loss/rgb_coarse" in logged and "train/loss/rgb_fine" in logged
     if loss == "ssim":  # SSIM switched the data module to patch batches
         assert objects["datamodule"].batch_mode == "patches"
+
+
+def test_a_failing_sweep_job_is_recorded_and_the_sweep_goes_on(tmp_path, scene_cache):
+    done = run_cli(["train.py", "-m", *TINY, "data.scene=nonexistent,default", "system.lpips_nets=[]",
+                    f"hydra.sweep.dir={tmp_path / 'sweep'}"], ROOT, scene_cache)
+    assert done.returncode == 0, done.stderr[-3000:]
+    failed = json.loads((tmp_path / "sweep" / "0" / "metrics.json").read_text())
+    assert failed["status"] == "failed" and "unknown scene 'nonexistent'" in failed["error"]
+    assert json.loads((tmp_path / "sweep" / "1" / "metrics.json").read_text())["status"] == "ok"
