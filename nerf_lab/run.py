@@ -17,7 +17,7 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 log = logging.getLogger(__name__)
 
 CONFIG_GROUPS = ("data", "model", "loss", "scheduler", "trainer", "callbacks", "logger", "paths", "hydra",
-                 "experiment", "debug", "preprocess", "distill")
+                 "experiment", "debug")
 
 
 def write_json(path: str | Path, payload: dict) -> None:

@@ -69,7 +69,6 @@ class NeRFSystem(pl.LightningModule):
         self.turntable_frames = turntable_frames
         self.test_records: list[dict] = []
         self.render_seconds: list[float] = []
-        self.rays_trained = 0
         self.lpips_nets, self.lpips_weights = tuple(lpips_nets or ()), dict(lpips_weights or {})
         # metric networks live in a plain dict, never as submodules: their weights stay out of checkpoints
         self._metric_nets: dict[str, nn.Module | None] = {}
@@ -129,7 +128,6 @@ class NeRFSystem(pl.LightningModule):
         scheduler = self.lr_schedulers()
         if scheduler is not None:
             scheduler.step()
-        self.rays_trained += n_rays
         for name, value in logged.items():
             self.log(f"train/loss/{name}", value)
         self.log("train/loss", sum(logged.values()), prog_bar=True)
