@@ -113,10 +113,11 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
 def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str, Any]:
     """metrics.json: per-view test metrics, their means, the cost, and the resolved config."""
     records = system.test_records
-    keys = [k for k in (records[0] if records else {}) if k != "view"]
+    # means of the metrics; the view index and pixel counts (ints) are not averaged
+    keys = [k for k, v in (records[0] if records else {}).items() if not isinstance(v, int)]
     means = {}
     for key in keys:
-        values = [r[key] for r in records if isinstance(r.get(key), (int, float))]
+        values = [r[key] for r in records if r.get(key) is not None]
         means[key] = sum(values) / len(values) if values else None
     quality = {"test": means, "per_view": records, "test_views": len(records)}
     quality["metric_sources"] = dict(getattr(system, "metric_notes", {}) or {})

@@ -91,10 +91,6 @@ class NeRFSystem(pl.LightningModule):
             terms["rgb_fine"] = self.loss_weights["fine"] * self.loss(out["rgb"], target, patch_size)
         return terms
 
-    def extra_terms(self, batch: Mapping[str, Tensor], out: Mapping[str, Tensor], rows: slice) -> dict[str, Tensor]:
-        """Hook for objectives beyond the photometric loss (distillation adds its terms here)."""
-        return {}
-
     def _micro_batch_rows(self, batch: Mapping) -> int:
         patch = batch.get("patch_size")
         if patch is None:
@@ -115,7 +111,6 @@ class NeRFSystem(pl.LightningModule):
             out = render_rays(self.coarse_field, self.fine_field, batch["origins"][rows], batch["directions"][rows],
                               self.sampling, self.background, perturb=True, coarse_rgb=True)
             terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"))
-            terms.update(self.extra_terms(batch, out, rows))
             total = sum(terms.values())
             if not bool(torch.isfinite(total)):
                 raise FloatingPointError(f"non-finite training loss at step {self.global_step}: "

@@ -29,6 +29,8 @@ def test_fast_dev_run_through_the_composed_config(tiny_cfg, tmp_path):
     assert written["status"] == "ok"
     assert written["quality"]["test_views"] == 1  # fast_dev_run tests one batch
     assert 0.0 < written["quality"]["test"]["psnr"] < 100.0
+    assert "view" not in written["quality"]["test"] and "depth_pixels" not in written["quality"]["test"]
+    assert written["quality"]["test"]["depth_rmse"] is not None  # the simulated scene ships exact depth
     for key in ("train_wall_s", "steps", "rays_per_s", "peak_rss_mb", "render_s_per_image", "parameters"):
         assert written["cost"][key] is not None, key
     assert written["config"]["system"]["coarse_field"]["depth"] == 2
