@@ -19,6 +19,12 @@ seed: 0
 # A previous run's checkpoint (e.g. runs/<stamp>/checkpoints/last.ckpt): the run resumes at its step with
 # that run's config; only value overrides (trainer.max_steps=...) given here are applied on top.
 ckpt_path: null
+# glibc malloc keeps freed activation blocks for reuse (+6-28% train rays/s here, README: Performance);
+# allocator=null leaves malloc as it is.
+allocator:
+  _target_: nerf_lab.allocator.keep_freed_memory
+  mmap_threshold_mb: 32
+  trim_threshold_mb: 1024
 
 optimizer:
   _target_: torch.optim.Adam
@@ -41,6 +47,8 @@ system:
     coarse: 1.0
     fine: 1.0
   micro_batch: ${model.micro_batch}
+  # torch.compile the fields (opt-in: README: Performance shows where it gains and where it loses)
+  compile_fields: false
   render_chunk: 4096
   output_dir: ${paths.output_dir}
   turntable_frames: 24

@@ -47,6 +47,17 @@ class CostMeter(pl.Callback):
         self.steps += 1
         self.rays += int(batch["rgb"].shape[0])
 
+    def on_validation_epoch_start(self, trainer, pl_module) -> None:
+        if trainer.state.fn != "fit":
+            return
+        # the time the model being validated had cost: logged beside val/psnr for PSNR-against-time curves
+        self._at_validation = {"time/train_step_s": self.step_seconds,
+                               "time/train_wall_s": self.fit_seconds + time.perf_counter() - self._fit_start}
+
+    def on_validation_epoch_end(self, trainer, pl_module) -> None:
+        if not trainer.sanity_checking and trainer.state.fn == "fit":
+            pl_module.log_dict({k: float(v) for k, v in self._at_validation.items()})
+
     def state_dict(self) -> dict:
         return {"fit_seconds": self.fit_seconds, "step_seconds": self.step_seconds, "steps": self.steps, "rays": self.rays}
 

@@ -66,6 +66,12 @@ class NeRFField(nn.Module):
             self.rgb_head = nn.Linear(width, 3)
 
     def _trunk(self, positions: Tensor) -> Tensor:
+        """(N, 3) positions -> (N, width) last trunk features.
+
+        Runs on 2-D (samples, features) matrices: a linear layer on a 3-D input returns a view of its 2-D
+        result, and an in-place ReLU on that view makes autograd copy and zero-fill the whole gradient
+        (``CopySlices``) in backward; on 2-D matrices the in-place ReLU is free.
+        """
         encoded = self.position_encoding(positions)
         h = encoded
         for i, layer in enumerate(self.trunk):
@@ -88,7 +94,7 @@ class NeRFField(nn.Module):
         Returns:
             sigma: (n_rays, n_samples), float32, >= 0.
         """
-        return self._density(self._trunk(positions))
+        return self._density(self._trunk(positions.reshape(-1, 3))).reshape(positions.shape[:-1])
 
     def forward(self, positions: Tensor, directions: Tensor) -> tuple[Tensor, Tensor]:
         """Evaluate the field at every sample of every ray.
@@ -102,10 +108,12 @@ class NeRFField(nn.Module):
         """
         assert positions.ndim == 3 and positions.shape[-1] == 3, f"positions: expected (R, S, 3), got {tuple(positions.shape)}"
         assert directions.shape == (positions.shape[0], 3), f"directions: expected ({positions.shape[0]}, 3), got {tuple(directions.shape)}"
-        h = self._trunk(positions)
-        sigma = self._density(h)
+        n_rays, n_samples = positions.shape[:2]
+        h = self._trunk(positions.reshape(-1, 3))  # (R*S, W)
+        sigma = self._density(h).reshape(n_rays, n_samples)
         if self.use_viewdirs:
             view = self.view_direction(self.direction_encoding(directions))  # (R, W/2), once per ray
-            h = F.relu(self.view_feature(self.feature(h)) + view[:, None, :], inplace=True)
-        rgb = torch.sigmoid(_at_least_float32(self.rgb_head(h)))
+            h = self.view_feature(self.feature(h)).reshape(n_rays, n_samples, -1) + view[:, None, :]
+            h = F.relu(h, inplace=True).reshape(n_rays * n_samples, -1)
+        rgb = torch.sigmoid(_at_least_float32(self.rgb_head(h))).reshape(n_rays, n_samples, 3)
         return rgb, sigma

@@ -95,6 +95,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     recipe = Path(cfg.paths.output_dir) / ".hydra" / "config.yaml"
     if recipe.is_file():  # the run's recipe holds the values actually used
         OmegaConf.save(cfg, recipe)
+    if cfg.get("allocator") is not None:
+        hydra.utils.call(cfg.allocator)
     pl.seed_everything(cfg.seed, workers=True, verbose=False)
     datamodule = hydra.utils.instantiate(cfg.data)
     system = hydra.utils.instantiate(cfg.system)

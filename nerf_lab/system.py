@@ -49,6 +49,7 @@ class NeRFSystem(pl.LightningModule):
         background: tuple[float, float, float] | None = (1.0, 1.0, 1.0),
         loss_weights: Mapping[str, float] | None = None,
         micro_batch: int = 256,
+        compile_fields: bool = False,
         render_chunk: int = 4096,
         output_dir: str | None = None,
         turntable_frames: int = 40,
@@ -65,6 +66,7 @@ class NeRFSystem(pl.LightningModule):
                              persistent=False)
         self.loss_weights = dict(loss_weights or {"coarse": 1.0, "fine": 1.0})
         self.micro_batch, self.render_chunk = int(micro_batch), int(render_chunk)
+        self.compile_fields = bool(compile_fields)
         self.output_dir = Path(output_dir) if output_dir else None
         self.turntable_frames = turntable_frames
         self.test_records: list[dict] = []
@@ -73,6 +75,14 @@ class NeRFSystem(pl.LightningModule):
         # metric networks live in a plain dict, never as submodules: their weights stay out of checkpoints
         self._metric_nets: dict[str, nn.Module | None] = {}
         self.metric_notes: dict[str, dict] = {}
+
+    def configure_model(self) -> None:
+        """With ``compile_fields``, ``torch.compile`` each field in place (parameter names and checkpoints
+        stay as they are; the first steps pay the compile time)."""
+        if self.compile_fields:
+            for field in (self.coarse_field, self.fine_field):
+                if field is not None:
+                    field.compile()
 
     # ---------------------------------------------------------------- training
     def configure_optimizers(self):

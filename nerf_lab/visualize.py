@@ -49,3 +49,9 @@ def save_gif(path: str | Path, frames: Sequence[Tensor], fps: float = 15.0) -> N
     """Save (H, W, 3) frames in [0, 1] as a looping GIF."""
     stack = np.stack([to_uint8(f) for f in frames])
     _atomic_write(Path(path), lambda p: iio.imwrite(p, stack, extension=".gif", duration=1000.0 / fps, loop=0))
+
+
+def save_figure(fig, path: str | Path) -> None:
+    """Save a matplotlib figure (format from the suffix), atomically."""
+    path = Path(path)
+    _atomic_write(path, lambda p: fig.savefig(p, format=path.suffix.lstrip(".") or "png"))

@@ -1,0 +1,112 @@
+"""The performance levers keep the maths and do what they claim: the allocator setting stops page-faulting
+freed blocks, the fields build no copy-on-backward nodes, compiled fields keep their checkpoints."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from nerf_lab.allocator import keep_freed_memory
+from nerf_lab.fields import NeRFField
+
+PAGE_FAULTS = """
+import resource, sys, torch
+from nerf_lab.allocator import keep_freed_memory
+from nerf_lab.fields import NeRFField
+applied = keep_freed_memory() if sys.argv[1] == "on" else None
+torch.manual_seed(0)
+field = NeRFField(depth=3, width=128, skips=[], pos_freqs=8, dir_freqs=4, use_viewdirs=False)
+positions, directions = torch.rand(256, 64, 3), torch.nn.functional.normalize(torch.rand(256, 3), dim=-1)
+def step():  # the preset's fine field on one micro-batch, forward and backward
+    rgb, sigma = field(positions, directions)
+    (rgb.sum() + sigma.sum()).backward()
+step(); step()
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(16):
+    step()
+print(applied, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc settings")
+def test_keep_freed_memory_stops_refaulting_freed_blocks():
+    def faults(mode: str) -> tuple[str, int]:
+        done = subprocess.run([sys.executable, "-c", PAGE_FAULTS, mode], capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        applied, count = done.stdout.split()
+        return applied, int(count)
+
+    applied, tuned = faults("on")
+    _, untuned = faults("off")
+    assert applied == "True"
+    # untuned, freed activation blocks go back to the OS and are faulted in again (38k-112k faults over the
+    # 16 steps here); tuned, they are reused (4k-8k)
+    assert untuned > 4096, untuned
+    assert tuned * 2 < untuned, (tuned, untuned)
+
+
+def test_keep_freed_memory_refuses_values_glibc_would_reject():
+    with pytest.raises(ValueError, match="mmap_threshold_mb"):
+        keep_freed_memory(mmap_threshold_mb=64)
+    with pytest.raises(ValueError):
+        keep_freed_memory(trim_threshold_mb=0)
+
+
+def graph_node_names(tensor: torch.Tensor) -> set[str]:
+    names, seen, stack = set(), set(), [tensor.grad_fn]
+    while stack:
+        node = stack.pop()
+        if node is None or node in seen:
+            continue
+        seen.add(node)
+        names.add(type(node).__name__)
+        stack.extend(next_fn for next_fn, _ in node.next_functions)
+    return names
+
+
+@pytest.mark.parametrize("use_viewdirs", [True, False])
+def test_field_backward_has_no_copy_slices(use_viewdirs):
+    """An in-place ReLU on a view (a linear layer's 3-D output) makes autograd copy and zero-fill the whole
+    gradient in backward (CopySlices); the field runs on 2-D matrices so that never happens."""
+    field = NeRFField(depth=4, width=32, skips=[2], pos_freqs=3, dir_freqs=2, use_viewdirs=use_viewdirs)
+    rgb, sigma = field(torch.rand(5, 7, 3), torch.nn.functional.normalize(torch.rand(5, 3), dim=-1))
+    assert rgb.shape == (5, 7, 3) and sigma.shape == (5, 7)
+    names = graph_node_names(rgb.sum() + sigma.sum())
+    assert "AddmmBackward0" in names and "ReluBackward0" in names  # the walk does see the MLP
+    assert "CopySlices" not in names
+    assert field.density(torch.rand(5, 7, 3)).shape == (5, 7)
+
+
+def test_compile_fields_is_opt_in_and_keeps_parameter_names(tiny_cfg):
+    import hydra
+
+    from nerf_lab.run import derive_settings
+
+    tiny_cfg = derive_settings(tiny_cfg)
+
+    plain = hydra.utils.instantiate(tiny_cfg.system)
+    plain.configure_model()
+    assert plain.fine_field._compiled_call_impl is None
+    tiny_cfg.system.compile_fields = True
+    compiled = hydra.utils.instantiate(tiny_cfg.system)
+    compiled.configure_model()
+    assert compiled.fine_field._compiled_call_impl is not None
+    assert compiled.coarse_field._compiled_call_impl is not None
+    assert list(compiled.state_dict()) == list(plain.state_dict())
+
+
+@pytest.mark.slow
+def test_compiled_fields_train_and_match_eager(tiny_cfg, tmp_path):
+    from nerf_lab.run import train
+
+    results = {}
+    for compiled in (False, True):
+        tiny_cfg.system.compile_fields = compiled
+        tiny_cfg.paths.output_dir = str(tmp_path / str(compiled))
+        tiny_cfg.trainer.precision = "32-true"
+        metrics, _ = train(tiny_cfg)
+        results[compiled] = metrics["quality"]["test"]["psnr"]
+    assert results[True] == pytest.approx(results[False], abs=0.05)
