@@ -1,6 +1,7 @@
 """Benchmark: how close training and rendering come to this machine's matmul limit.
 
-    python -m nerf_lab.bench [--out bench] [--steps 5] [--cases paper,paper64,small,fast] [--full]
+    python -m nerf_lab.bench [--out bench] [--steps 5] [--cases paper,paper64,small,fast] [--full] [--compile]
+                             [--no-allocator]
 
 In one command it measures, each case in a fresh process (so each peak RSS is its own):
 
@@ -10,7 +11,13 @@ In one command it measures, each case in a fresh process (so each peak RSS is it
   ``torch.utils.flop_counter`` on the case's model), in float32 and bf16 autocast;
 * render throughput (rays/s, seconds per 100×100 image, and per 800×800 image — rendered for real with
   ``--full``, otherwise extrapolated from the 100×100 rate);
-* peak RSS of each.
+* peak memory of training and of rendering apart (RSS on the CPU, allocated CUDA memory on a GPU).
+
+``--device cuda`` runs the same cases on a GPU (bf16 autocast on CUDA) and reports the same ratios.
+
+Each case runs as training runs: with ``nerf_lab.allocator.keep_freed_memory`` applied (``--no-allocator``
+measures glibc's default malloc instead) and eager fields; ``--compile`` measures ``torch.compile``d fields
+instead (the compile time is in ``warmup_s``, not the median).
 
 Prints a markdown table and writes ``<out>/bench.json`` and ``<out>/bench.md``. A benchmark, not a test:
 timing here is noisy, so every figure is a median over repeats and the bound is measured in the same run.
@@ -45,6 +52,7 @@ class Case:
     n_fine: int
     batch: int = 1024
     micro_batch: int = 128
+    render_chunk: int = 4096
 
 
 CASES = {
@@ -55,53 +63,67 @@ CASES = {
 }
 
 
-def _median_time(fn, repeats: int, warmup: int = 1) -> float:
+def _synchronize(device: str) -> None:
+    if device.startswith("cuda"):
+        torch.cuda.synchronize(device)
+
+
+def _median_time(fn, repeats: int, warmup: int = 1, device: str = "cpu") -> float:
     for _ in range(warmup):
         fn()
     times = []
     for _ in range(repeats):
+        _synchronize(device)
         start = time.perf_counter()
         fn()
+        _synchronize(device)
         times.append(time.perf_counter() - start)
     return statistics.median(times)
 
 
-def matmul_gflops(m: int, k: int, n: int, dtype: torch.dtype, repeats: int = 7) -> float:
-    a, b = torch.randn(m, k, dtype=dtype), torch.randn(k, n, dtype=dtype)
-    seconds = _median_time(lambda: a @ b, repeats, warmup=2)
+def matmul_gflops(m: int, k: int, n: int, dtype: torch.dtype, repeats: int = 7, device: str = "cpu") -> float:
+    a, b = torch.randn(m, k, dtype=dtype, device=device), torch.randn(k, n, dtype=dtype, device=device)
+    seconds = _median_time(lambda: a @ b, repeats, warmup=2, device=device)
     return 2.0 * m * k * n / seconds / 1e9
 
 
-def _fields(case: Case):
+def _fields(case: Case, device: str = "cpu"):
     from nerf_lab.fields import NeRFField
 
     make = lambda: NeRFField(case.depth, case.width, case.skips, case.pos_freqs, case.dir_freqs, case.use_viewdirs)  # noqa: E731
-    return make(), make()
+    return make().to(device), make().to(device)
 
 
-def _rays(n: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _rays(n: int, seed: int = 0, device: str = "cpu") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     gen = torch.Generator().manual_seed(seed)
     origins = torch.tensor([0.0, -4.0, 0.0]) + 0.1 * torch.randn(n, 3, generator=gen)
     dirs = torch.nn.functional.normalize(torch.tensor([0.0, 1.0, 0.0]) + 0.2 * torch.randn(n, 3, generator=gen), dim=-1)
-    return origins, dirs, torch.rand(n, 3, generator=gen)
+    return origins.to(device), dirs.to(device), torch.rand(n, 3, generator=gen).to(device)
 
 
-def _train_step_fn(case: Case, precision: str):
+def _autocast(device: str, precision: str):
+    return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=precision == "bf16")
+
+
+def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: str = "cpu"):
     from nerf_lab.losses import MSELoss
     from nerf_lab.rendering import RaySamplingConfig, render_rays
 
     torch.manual_seed(0)
-    coarse, fine = _fields(case)
+    coarse, fine = _fields(case, device)
+    if compiled:
+        coarse.compile()
+        fine.compile()
     optimizer = torch.optim.Adam([*coarse.parameters(), *fine.parameters()], lr=1e-4)
     sampling = RaySamplingConfig(case.n_coarse, case.n_fine, 2.0, 6.0)
-    origins, dirs, target = _rays(case.batch)
-    loss_fn, background = MSELoss(), torch.ones(3)
+    origins, dirs, target = _rays(case.batch, device=device)
+    loss_fn, background = MSELoss(), torch.ones(3, device=device)
 
     def step(n_rays: int = case.batch) -> None:
         optimizer.zero_grad(set_to_none=True)
         for start in range(0, n_rays, case.micro_batch):
             rows = slice(start, min(start + case.micro_batch, n_rays))
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            with _autocast(device, precision):
                 out = render_rays(coarse, fine, origins[rows], dirs[rows], sampling, background, perturb=True)
                 loss = loss_fn(out["rgb"], target[rows]) + loss_fn(out["rgb_coarse"], target[rows])
             (loss * (rows.stop - rows.start) / n_rays).backward()
@@ -121,33 +143,80 @@ def matmul_flops_per_ray(case: Case) -> float:
     return counter.get_total_flops() / n
 
 
-def measure_case(case: Case, precision: str, steps: int, full: bool) -> dict:
-    """Run in a fresh process: train-step and render throughput of one case at one precision."""
+def _reset_peak_rss() -> bool:
+    """Reset the kernel's peak-RSS mark (Linux ``clear_refs`` 5), so a later phase reports its own peak."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def _current_peak_rss_bytes() -> int:
+    """Peak RSS since the last reset (``VmHWM``), else since the process started."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return peak_rss_bytes()
+
+
+def _peak_memory_mb(device: str) -> float:
+    if device.startswith("cuda"):
+        return torch.cuda.max_memory_allocated(device) / 2**20
+    return _current_peak_rss_bytes() / 2**20
+
+
+def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: bool = False,
+                 allocator: bool = True, device: str = "cpu") -> dict:
+    """Run in a fresh process: train-step and render throughput of one case at one precision.
+
+    Memory is peak RSS on the CPU and peak allocated CUDA memory on a GPU, for training and rendering apart.
+    """
+    from nerf_lab.allocator import keep_freed_memory
     from nerf_lab.rendering import render_image
 
+    if allocator:
+        keep_freed_memory()
     torch.manual_seed(0)
-    step, (coarse, fine, sampling) = _train_step_fn(case, precision)
-    seconds = _median_time(step, steps, warmup=2)
-    train_rss = peak_rss_bytes()
+    step, (coarse, fine, sampling) = _train_step_fn(case, precision, compiled, device)
+    warm_start = time.perf_counter()
+    step()
+    step()
+    _synchronize(device)
+    warmup_s = time.perf_counter() - warm_start
+    seconds = _median_time(step, steps, warmup=0, device=device)
+    train_peak = _peak_memory_mb(device)
     side = 100
-    origins, dirs, _ = _rays(side * side)
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
-        render = _median_time(lambda: render_image(coarse, fine, origins, dirs, sampling, torch.ones(3)), max(1, steps // 2))
-        result = {"train_rays_per_s": case.batch / seconds, "train_step_s": seconds, "train_peak_rss_mb": train_rss / 2**20,
+    origins, dirs, _ = _rays(side * side, device=device)
+    background = torch.ones(3, device=device)
+    render_fn = lambda o, d: render_image(coarse, fine, o, d, sampling, background, chunk=case.render_chunk)  # noqa: E731
+    if device.startswith("cuda"):
+        torch.cuda.reset_peak_memory_stats(device)
+    separate = device.startswith("cuda") or _reset_peak_rss()
+    with _autocast(device, precision):
+        render = _median_time(lambda: render_fn(origins, dirs), max(1, steps // 2), device=device)
+        result = {"train_rays_per_s": case.batch / seconds, "train_step_s": seconds, "warmup_s": warmup_s,
+                  "train_peak_mb": train_peak,
                   "render_rays_per_s": side * side / render, "render_100_s": render,
                   "render_800_s": render * 64, "render_800_measured": False}
         if full:
-            big_o, big_d, _ = _rays(800 * 800)
+            big_o, big_d, _ = _rays(800 * 800, device=device)
+            _synchronize(device)
             start = time.perf_counter()
-            render_image(coarse, fine, big_o, big_d, sampling, torch.ones(3))
+            render_fn(big_o, big_d)
+            _synchronize(device)
             result.update(render_800_s=time.perf_counter() - start, render_800_measured=True)
-    result["peak_rss_mb"] = peak_rss_bytes() / 2**20
+    # with no way to reset the mark, the render peak is the whole process's peak (an upper bound)
+    result["render_peak_mb"] = _peak_memory_mb(device) if separate else peak_rss_bytes() / 2**20
+    result["memory"] = "CUDA allocated" if device.startswith("cuda") else "RSS"
     return result
 
 
 def _worker(args):
-    case, precision, steps, full = args
-    return measure_case(case, precision, steps, full)
+    return measure_case(*args)
 
 
 @dataclass
@@ -157,29 +226,32 @@ class Report:
     rows: list[dict] = field(default_factory=list)
 
 
-def run(cases: list[str], steps: int, full: bool, out: Path) -> Report:
+def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = False, allocator: bool = True,
+        device: str = "cpu") -> Report:
     from tqdm import tqdm
 
     threads = torch.get_num_threads()
-    machine = {"cpu": platform.processor() or platform.machine(), "torch": torch.__version__, "threads": threads}
+    machine = {"cpu": platform.processor() or platform.machine(), "torch": torch.__version__, "threads": threads,
+               "allocator": "keep_freed_memory" if allocator else "glibc default", "device": device,
+               "gpu": torch.cuda.get_device_name(device) if device.startswith("cuda") else None}
     shapes = {}
     for key in cases:
         case = CASES[key]
         rows = case.micro_batch * (case.n_coarse + case.n_fine)  # a fine-pass activation matrix
         shapes[f"{rows}x{case.width}x{case.width}"] = (rows, case.width, case.width)
-    matmul = {name: {"fp32": matmul_gflops(*shape, torch.float32), "bf16": matmul_gflops(*shape, torch.bfloat16)}
-              for name, shape in shapes.items()}
+    matmul = {name: {"fp32": matmul_gflops(*shape, torch.float32, device=device),
+                     "bf16": matmul_gflops(*shape, torch.bfloat16, device=device)} for name, shape in shapes.items()}
     report = Report(machine=machine, matmul_gflops=matmul)
     ctx = mp.get_context("spawn")
-    jobs = [(key, precision) for key in cases for precision in ("fp32", "bf16")]
-    for key, precision in tqdm(jobs, desc="bench", unit="case"):
+    jobs = [(key, precision, compiled) for key in cases for precision in ("fp32", "bf16")]
+    for key, precision, comp in tqdm(jobs, desc="bench", unit="case"):
         case = CASES[key]
         with ctx.Pool(1) as pool:
-            measured = pool.map(_worker, [(case, precision, steps, full)])[0]
+            measured = pool.map(_worker, [(case, precision, steps, full, comp, allocator, device)])[0]
         flops = matmul_flops_per_ray(case)
         shape = f"{case.micro_batch * (case.n_coarse + case.n_fine)}x{case.width}x{case.width}"
         bound = matmul[shape][precision] * 1e9 / flops
-        report.rows.append({"case": case.name, "precision": precision, "mflop_per_ray": flops / 1e6,
+        report.rows.append({"case": case.name, "precision": precision, "compiled": comp, "mflop_per_ray": flops / 1e6,
                             "bound_rays_per_s": bound, "fraction_of_bound": measured["train_rays_per_s"] / bound,
                             **measured, "config": asdict(case)})
     out.mkdir(parents=True, exist_ok=True)
@@ -189,17 +261,21 @@ def run(cases: list[str], steps: int, full: bool, out: Path) -> Report:
 
 
 def markdown(report: Report) -> str:
-    lines = [f"torch {report.machine['torch']}, {report.machine['threads']} threads, {report.machine['cpu']}", "",
+    m = report.machine
+    where = m["gpu"] if m.get("gpu") else f"{m['threads']} threads, {m['cpu']}"
+    memory = report.rows[0]["memory"] if report.rows else "RSS"
+    lines = [f"torch {m['torch']}, {where}, malloc: {m['allocator']}; memory columns: peak {memory}", "",
              "| matmul shape (m×k×n) | fp32 GFLOP/s | bf16 GFLOP/s |", "|---|---:|---:|"]
     lines += [f"| {shape} | {v['fp32']:.0f} | {v['bf16']:.0f} |" for shape, v in report.matmul_gflops.items()]
-    lines += ["", "| case | precision | MFLOP/ray | train rays/s | bound rays/s | of bound | train RSS MB | "
-              "render rays/s | s / 100² image | s / 800² image | peak RSS MB |",
+    lines += ["", "| case | precision | MFLOP/ray | train rays/s | bound rays/s | of bound | train MB | "
+              "render rays/s | s / 100² image | s / 800² image | render MB |",
               "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in report.rows:
         big = f"{r['render_800_s']:.1f}" + ("" if r["render_800_measured"] else " (est.)")
-        lines.append(f"| {r['case']} | {r['precision']} | {r['mflop_per_ray']:.0f} | {r['train_rays_per_s']:.0f} | "
-                     f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {r['train_peak_rss_mb']:.0f} | "
-                     f"{r['render_rays_per_s']:.0f} | {r['render_100_s']:.2f} | {big} | {r['peak_rss_mb']:.0f} |")
+        precision = r["precision"] + (" compiled" if r.get("compiled") else "")
+        lines.append(f"| {r['case']} | {precision} | {r['mflop_per_ray']:.0f} | {r['train_rays_per_s']:.0f} | "
+                     f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {r['train_peak_mb']:.0f} | "
+                     f"{r['render_rays_per_s']:.0f} | {r['render_100_s']:.2f} | {big} | {r['render_peak_mb']:.0f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -209,11 +285,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--steps", type=int, default=5, help="timed train steps per case (median)")
     parser.add_argument("--cases", default=",".join(CASES), help=f"comma-separated subset of {','.join(CASES)}")
     parser.add_argument("--full", action="store_true", help="render a real 800x800 image per case (slow)")
+    parser.add_argument("--compile", action="store_true", help="torch.compile the fields (instead of eager)")
+    parser.add_argument("--no-allocator", action="store_true", help="glibc's default malloc settings")
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
+                        help="cpu or cuda[:N] (default: cuda when available)")
     args = parser.parse_args(argv)
+    if args.device.startswith("cuda") and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}: CUDA is not available here")
     unknown = [c for c in args.cases.split(",") if c not in CASES]
     if unknown:
         parser.error(f"unknown cases {unknown}; choose from {list(CASES)}")
-    report = run(args.cases.split(","), args.steps, args.full, Path(args.out))
+    report = run(args.cases.split(","), args.steps, args.full, Path(args.out), args.compile, not args.no_allocator,
+                 args.device)
     print(markdown(report))
     return 0
 

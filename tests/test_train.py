@@ -166,27 +166,27 @@ def test_a_failing_sweep_job_is_recorded_and_the_sweep_goes_on(tmp_path, scene_c
     assert json.loads((tmp_path / "sweep" / "1" / "metrics.json").read_text())["status"] == "ok"
 
 
-def test_validation_logs_time_and_curves_plot_psnr_against_it(tmp_path, scene_cache):
+def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, scene_cache):
     from conftest import compose_train
 
-    from nerf_lab import curves
+    from nerf_lab import report
 
     cfg = compose_train([*TINY, f"paths.cache_dir={scene_cache}", "trainer.max_steps=6", "trainer.val_check_interval=2",
                          "system.lpips_nets=[]"], tmp_path / "run")
     train(cfg)
-    curve = curves.read_curve(tmp_path / "run", "tiny")
+    curve = report.read_curve(tmp_path / "run", "tiny")
     assert len(curve.minutes) == 3  # validations at steps 2, 4, 6
     assert all(b > a > 0 for a, b in zip(curve.minutes, curve.minutes[1:]))
     assert all(0 < p < 100 for p in curve.val_psnr)
     assert curve.steps == 6 and curve.test_minutes >= curve.minutes[-1] and curve.test_psnr > 0
     assert curve.psnr_at(0.0) is None and curve.psnr_at(1e9) == curve.val_psnr[-1]
 
-    done = run_cli(["-m", "nerf_lab.curves", str(tmp_path / "run"), str(tmp_path / "run"), "--labels", "a,b",
+    done = run_cli(["-m", "nerf_lab.report", str(tmp_path / "run"), str(tmp_path / "run"), "--labels", "a,b",
                     "--out", str(tmp_path / "plot.png")], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "| a | 6 |" in done.stdout
     import imageio.v3 as iio
     assert iio.imread(tmp_path / "plot.png").shape[-1] in (3, 4)
     assert len(json.loads((tmp_path / "plot.json").read_text())["curves"]) == 2
-    done = run_cli(["-m", "nerf_lab.curves", str(tmp_path / "nowhere")], ROOT, scene_cache)
+    done = run_cli(["-m", "nerf_lab.report", str(tmp_path / "nowhere")], ROOT, scene_cache)
     assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr

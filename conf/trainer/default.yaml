@@ -1,6 +1,7 @@
 _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
-max_steps: 2750
+max_steps: 3500
+max_time: null           # a wall-clock budget for fit, e.g. 00:00:10:00 (DD:HH:MM:SS); stops at whichever comes first
 accelerator: auto
 devices: 1
 precision: bf16-mixed

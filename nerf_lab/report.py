@@ -1,6 +1,7 @@
-"""PSNR against training time, from run dirs: the time-to-accuracy picture of a set of runs.
+"""Reports over run dirs (reads them, trains nothing). Today: PSNR against training time, the
+time-to-accuracy picture of a set of runs.
 
-    python -m nerf_lab.curves RUN_DIR [RUN_DIR ...] [--labels a,b] [--out docs/psnr_vs_time.png]
+    python -m nerf_lab.report RUN_DIR [RUN_DIR ...] [--labels a,b] [--out docs/psnr_vs_time.png]
 
 Each run's ``logs/metrics.csv`` holds ``val/psnr`` beside ``time/train_step_s`` (seconds inside training
 steps when that validation ran, logged by ``CostMeter``), and its ``metrics.json`` the final test PSNR and
@@ -97,7 +98,7 @@ def markdown(curves: list[Curve], marks: tuple[float, ...] = (2.0, 5.0)) -> str:
 def main(argv: list[str] | None = None) -> int:
     from nerf_lab.cli import exit_on_user_error
 
-    parser = argparse.ArgumentParser(prog="python -m nerf_lab.curves", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m nerf_lab.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run dirs (runs/<stamp> or multiruns/<stamp>/<n>)")
     parser.add_argument("--labels", help="comma-separated legend labels, one per run (default: the dir names)")
     parser.add_argument("--out", type=Path, default=Path("psnr_vs_time.png"), help="the plot; a .json goes beside it")

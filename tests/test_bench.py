@@ -1,0 +1,37 @@
+"""The benchmark's accounting: FLOPs per ray match the MLP's shapes, and a case measures what it says."""
+
+from __future__ import annotations
+
+import json
+
+from nerf_lab import bench
+
+def tiny_case(**changes) -> bench.Case:
+    values = dict(name="tiny 2x16", depth=2, width=16, skips=(), pos_freqs=2, dir_freqs=2, use_viewdirs=False,
+                  n_coarse=4, n_fine=4, batch=16, micro_batch=8)
+    return bench.Case(**{**values, **changes})
+
+
+def test_matmul_flops_per_ray_is_the_mlp_count():
+    # per sample forward: 2 * (15x16 + 16x16 + 16x1 + 16x3) multiply-adds; backward twice that, less the first
+    # layer's input gradient (positions need none). A training ray evaluates 4 coarse + (4 + 4) fine samples.
+    forward = 2 * (15 * 16 + 16 * 16 + 16 * 1 + 16 * 3)
+    per_sample = 3 * forward - 2 * 15 * 16
+    assert bench.matmul_flops_per_ray(tiny_case()) == 12 * per_sample
+
+
+def test_measure_case_reports_throughput_render_and_memory():
+    result = bench.measure_case(tiny_case(), "bf16", steps=1, full=False)
+    assert result["train_rays_per_s"] > 0 and result["render_rays_per_s"] > 0
+    assert result["render_800_s"] == result["render_100_s"] * 64 and result["render_800_measured"] is False
+    assert result["train_peak_mb"] > 0 and result["render_peak_mb"] > 0 and result["memory"] == "RSS"
+
+
+def test_markdown_lists_every_row(tmp_path, monkeypatch):
+    monkeypatch.setitem(bench.CASES, "tiny", tiny_case())
+    report = bench.run(["tiny"], steps=1, full=False, out=tmp_path)
+    rows = json.loads((tmp_path / "bench.json").read_text())["rows"]
+    assert [(r["precision"], r["compiled"]) for r in rows] == [("fp32", False), ("bf16", False)]
+    assert all(0 < r["fraction_of_bound"] for r in rows)
+    table = (tmp_path / "bench.md").read_text()
+    assert table == bench.markdown(report) and table.count("| tiny 2x16 |") == 2
