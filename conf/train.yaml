@@ -49,7 +49,7 @@ system:
   micro_batch: ${model.micro_batch}
   # torch.compile the fields (opt-in: README: Performance shows where it gains and where it loses)
   compile_fields: false
-  render_chunk: 4096
+  render_chunk: 1024     # rays per render chunk: 1024 renders as fast as 4096 here at under half the memory
   output_dir: ${paths.output_dir}
   turntable_frames: 24
   # LPIPS backbones for the test metrics, and optional weight files (README: Metrics)

@@ -52,7 +52,7 @@ class Case:
     n_fine: int
     batch: int = 1024
     micro_batch: int = 128
-    render_chunk: int = 4096
+    render_chunk: int = 1024
 
 
 CASES = {

@@ -134,7 +134,7 @@ def render_image(
     directions: Tensor,
     sampling: RaySamplingConfig,
     background: Tensor | None,
-    chunk: int = 4096,
+    chunk: int = 1024,
 ) -> dict[str, Tensor]:
     """Render many rays (a whole image) in chunks of ``chunk`` rays, in bounded memory, deterministically.
 

@@ -85,7 +85,7 @@ def plot(curves: list[Curve], path: Path) -> None:
     plt.close(fig)
 
 
-def markdown(curves: list[Curve], marks: tuple[float, ...] = (2.0, 5.0)) -> str:
+def markdown(curves: list[Curve], marks: tuple[float, ...] = (2.0, 5.0, 10.0)) -> str:
     head = "| run | steps | step minutes | " + " | ".join(f"val PSNR at {m:g} min" for m in marks) + " | test PSNR |"
     lines = [head, "|---|---:|---:|" + "---:|" * len(marks) + "---:|"]
     fmt = lambda v, spec=".2f": "–" if v is None else format(v, spec)  # noqa: E731

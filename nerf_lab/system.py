@@ -50,7 +50,7 @@ class NeRFSystem(pl.LightningModule):
         loss_weights: Mapping[str, float] | None = None,
         micro_batch: int = 256,
         compile_fields: bool = False,
-        render_chunk: int = 4096,
+        render_chunk: int = 1024,
         output_dir: str | None = None,
         turntable_frames: int = 40,
         lpips_nets: tuple[str, ...] = ("alex", "vgg"),
@@ -218,14 +218,18 @@ class NeRFSystem(pl.LightningModule):
         return (lo, hi if hi > lo else lo + 1e-3)
 
     def write_turntable(self, datamodule, path: Path, depth_range: tuple[float, float]) -> None:
+        from tqdm import tqdm
+
         from nerf_lab.cameras import rays_from_pose
         from nerf_lab.visualize import depth_to_rgb
 
         views = datamodule.splits["test"]
         frames = []
-        for pose in datamodule.turntable_poses(self.turntable_frames):
+        poses = datamodule.turntable_poses(self.turntable_frames)
+        for pose in tqdm(poses, desc="turntable", unit="frame", leave=False):
             origins, directions = rays_from_pose(pose, views.height, views.width, views.focal)
-            out = self.render_views(origins.to(self.device), directions.to(self.device))
+            with self.trainer.precision_plugin.forward_context():  # epoch-end hooks run outside it
+                out = self.render_views(origins.to(self.device), directions.to(self.device))
             frames.append(torch.cat([out["rgb"].cpu(), depth_to_rgb(out["depth"].cpu(), out["opacity"].cpu(), depth_range)], dim=1))
         save_gif(path, frames)
 

@@ -178,13 +178,13 @@ def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, sce
     assert len(curve.minutes) == 3  # validations at steps 2, 4, 6
     assert all(b > a > 0 for a, b in zip(curve.minutes, curve.minutes[1:]))
     assert all(0 < p < 100 for p in curve.val_psnr)
-    assert curve.steps == 6 and curve.test_minutes >= curve.minutes[-1] and curve.test_psnr > 0
+    assert curve.steps == 6 and curve.test_minutes >= curve.minutes[-1] - 0.001 / 60 and curve.test_psnr > 0  # json: ms
     assert curve.psnr_at(0.0) is None and curve.psnr_at(1e9) == curve.val_psnr[-1]
 
     done = run_cli(["-m", "nerf_lab.report", str(tmp_path / "run"), str(tmp_path / "run"), "--labels", "a,b",
                     "--out", str(tmp_path / "plot.png")], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "| a | 6 |" in done.stdout
+    assert "| a | 6 |" in done.stdout and "val PSNR at 10 min" in done.stdout
     import imageio.v3 as iio
     assert iio.imread(tmp_path / "plot.png").shape[-1] in (3, 4)
     assert len(json.loads((tmp_path / "plot.json").read_text())["curves"]) == 2
