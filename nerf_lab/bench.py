@@ -244,11 +244,14 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
     report = Report(machine=machine, matmul_gflops=matmul)
     ctx = mp.get_context("spawn")
     jobs = [(key, precision, compiled) for key in cases for precision in ("fp32", "bf16")]
+    flops_per_ray: dict[str, float] = {}
     for key, precision, comp in tqdm(jobs, desc="bench", unit="case"):
         case = CASES[key]
         with ctx.Pool(1) as pool:
             measured = pool.map(_worker, [(case, precision, steps, full, comp, allocator, device)])[0]
-        flops = matmul_flops_per_ray(case)
+        if key not in flops_per_ray:  # the same for both precisions
+            flops_per_ray[key] = matmul_flops_per_ray(case)
+        flops = flops_per_ray[key]
         shape = f"{case.micro_batch * (case.n_coarse + case.n_fine)}x{case.width}x{case.width}"
         bound = matmul[shape][precision] * 1e9 / flops
         report.rows.append({"case": case.name, "precision": precision, "compiled": comp, "mflop_per_ray": flops / 1e6,
