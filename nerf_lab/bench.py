@@ -87,10 +87,11 @@ def matmul_gflops(m: int, k: int, n: int, dtype: torch.dtype, repeats: int = 7, 
     return 2.0 * m * k * n / seconds / 1e9
 
 
-def _fields(case: Case, device: str = "cpu"):
+def _fields(case: Case, device: str = "cpu", fused: bool = True):
     from nerf_lab.fields import NeRFField
 
-    make = lambda: NeRFField(case.depth, case.width, case.skips, case.pos_freqs, case.dir_freqs, case.use_viewdirs)  # noqa: E731
+    make = lambda: NeRFField(case.depth, case.width, case.skips, case.pos_freqs, case.dir_freqs, case.use_viewdirs,  # noqa: E731
+                             fuse_linear_relu=fused)
     return make().to(device), make().to(device)
 
 
@@ -105,12 +106,12 @@ def _autocast(device: str, precision: str):
     return torch.autocast(torch.device(device).type, dtype=torch.bfloat16, enabled=precision == "bf16")
 
 
-def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: str = "cpu"):
+def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: str = "cpu", fused: bool = True):
     from nerf_lab.losses import MSELoss
     from nerf_lab.rendering import RaySamplingConfig, render_rays
 
     torch.manual_seed(0)
-    coarse, fine = _fields(case, device)
+    coarse, fine = _fields(case, device, fused)
     if compiled:
         coarse.compile()
         fine.compile()
@@ -170,7 +171,7 @@ def _peak_memory_mb(device: str) -> float:
 
 
 def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: bool = False,
-                 allocator: bool = True, device: str = "cpu") -> dict:
+                 allocator: bool = True, device: str = "cpu", fused: bool = True) -> dict:
     """Run in a fresh process: train-step and render throughput of one case at one precision.
 
     Memory is peak RSS on the CPU and peak allocated CUDA memory on a GPU, for training and rendering apart.
@@ -181,7 +182,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     if allocator:
         keep_freed_memory()
     torch.manual_seed(0)
-    step, (coarse, fine, sampling) = _train_step_fn(case, precision, compiled, device)
+    step, (coarse, fine, sampling) = _train_step_fn(case, precision, compiled, device, fused)
     warm_start = time.perf_counter()
     step()
     step()

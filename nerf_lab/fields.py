@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nerf_lab.encoding import FrequencyEncoding
+from nerf_lab.fused import linear_relu
 
 
 def _at_least_float32(x: Tensor) -> Tensor:
@@ -24,7 +25,8 @@ class NeRFField(nn.Module):
     the copy). Density is a linear head on the last trunk layer. With ``use_viewdirs`` the colour comes
     from a ``width``-wide feature layer and the encoded direction through one ``width // 2`` ReLU layer;
     the direction's part of that layer is computed once per ray and broadcast over the ray's samples.
-    Without it, colour is a linear head on the trunk.
+    Without it, colour is a linear head on the trunk. With ``fuse_linear_relu`` each trunk layer without a
+    skip runs its matmul, bias and ReLU as one oneDNN kernel on the CPU (``nerf_lab.fused``; the same function).
     """
 
     def __init__(
@@ -37,6 +39,7 @@ class NeRFField(nn.Module):
         use_viewdirs: bool = True,
         density_activation: str = "relu",
         density_bias: float = 0.0,
+        fuse_linear_relu: bool = True,
     ) -> None:
         super().__init__()
         if depth < 1 or width < 1:
@@ -48,6 +51,7 @@ class NeRFField(nn.Module):
         self.skips = frozenset(skips)
         self.use_viewdirs = use_viewdirs
         self.density_activation = density_activation
+        self.fuse_linear_relu = fuse_linear_relu
         self.position_encoding = FrequencyEncoding(3, pos_freqs)
         self.direction_encoding = FrequencyEncoding(3, dir_freqs)
         pos_dim = self.position_encoding.out_dim
@@ -75,10 +79,10 @@ class NeRFField(nn.Module):
         encoded = self.position_encoding(positions)
         h = encoded
         for i, layer in enumerate(self.trunk):
-            h = layer(h)
             if i in self.skips:
-                h = h + self.skip_inputs[str(i)](encoded)
-            h = F.relu(h, inplace=True)
+                h = F.relu(layer(h) + self.skip_inputs[str(i)](encoded), inplace=True)
+            else:
+                h = linear_relu(h, layer, fused=self.fuse_linear_relu)
         return h
 
     def _density(self, h: Tensor) -> Tensor:

@@ -11,6 +11,7 @@ import torch
 
 from nerf_lab.allocator import keep_freed_memory
 from nerf_lab.fields import NeRFField
+from nerf_lab.fused import fused_kernel_available, linear_relu
 
 PAGE_FAULTS = """
 import resource, sys, torch
@@ -76,6 +77,7 @@ def test_field_backward_has_no_copy_slices(use_viewdirs):
     assert rgb.shape == (5, 7, 3) and sigma.shape == (5, 7)
     names = graph_node_names(rgb.sum() + sigma.sum())
     assert "AddmmBackward0" in names and "ReluBackward0" in names  # the walk does see the MLP
+    assert "_LinearReLUBackward" in names or not fused_kernel_available()
     assert "CopySlices" not in names
     assert field.density(torch.rand(5, 7, 3)).shape == (5, 7)
 
@@ -110,3 +112,69 @@ def test_compiled_fields_train_and_match_eager(tiny_cfg, tmp_path):
         metrics, _ = train(tiny_cfg)
         results[compiled] = metrics["quality"]["test"]["psnr"]
     assert results[True] == pytest.approx(results[False], abs=0.05)
+
+
+needs_fused_kernel = pytest.mark.skipif(not fused_kernel_available(), reason="this torch build has no oneDNN")
+
+
+def _field_pair(**kwargs) -> tuple[NeRFField, NeRFField]:
+    torch.manual_seed(0)
+    fused = NeRFField(depth=4, width=48, skips=[2], pos_freqs=4, dir_freqs=2, **kwargs)
+    plain = NeRFField(depth=4, width=48, skips=[2], pos_freqs=4, dir_freqs=2, fuse_linear_relu=False, **kwargs)
+    plain.load_state_dict(fused.state_dict())
+    return fused, plain
+
+
+def _outputs_and_grads(field, positions, directions, autocast: bool):
+    field.zero_grad()
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+        rgb, sigma = field(positions, directions)
+        loss = (rgb - 0.3).square().mean() + sigma.mean()
+    names = graph_node_names(loss)
+    loss.backward()
+    return rgb, sigma, {n: p.grad.clone() for n, p in field.named_parameters()}, names
+
+
+@needs_fused_kernel
+@pytest.mark.parametrize("autocast, tol", [(False, 1e-5), (True, 2e-2)])
+def test_fused_linear_relu_is_the_same_function_and_gradient(autocast, tol):
+    fused, plain = _field_pair(use_viewdirs=True)
+    positions, directions = torch.randn(6, 10, 3), torch.nn.functional.normalize(torch.randn(6, 3), dim=-1)
+    rgb_f, sigma_f, grads_f, names_f = _outputs_and_grads(fused, positions, directions, autocast)
+    rgb_p, sigma_p, grads_p, names_p = _outputs_and_grads(plain, positions, directions, autocast)
+    assert "_LinearReLUBackward" in names_f and "_LinearReLUBackward" not in names_p
+    torch.testing.assert_close(rgb_f, rgb_p, rtol=tol, atol=tol)
+    torch.testing.assert_close(sigma_f, sigma_p, rtol=tol, atol=tol)
+    for name, grad in grads_p.items():
+        # parameter gradients come back in the parameters' own dtype, as with nn.Linear under autocast
+        assert grads_f[name].dtype == torch.float32, name
+        scale = grad.abs().max().clamp_min(1e-6)
+        assert (grads_f[name] - grad).abs().max() <= tol * scale, name
+
+
+@needs_fused_kernel
+def test_linear_relu_gradient_of_its_input_and_dtype_under_autocast():
+    layer = torch.nn.Linear(5, 7)
+    x = torch.randn(11, 5, requires_grad=True)
+    out = linear_relu(x, layer)
+    (out * torch.arange(7.0)).sum().backward()
+    expected_x = x.detach().clone().requires_grad_()
+    (torch.relu(layer(expected_x)) * torch.arange(7.0)).sum().backward()
+    torch.testing.assert_close(x.grad, expected_x.grad)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert linear_relu(x, layer).dtype == layer(x).dtype == torch.bfloat16
+
+
+def test_fused_linear_relu_falls_back_where_the_kernel_does_not_apply():
+    """float64 (the gradient-check dtype) has no oneDNN kernel: the same field runs the plain layers."""
+    fused, plain = _field_pair(use_viewdirs=False)
+    fused, plain = fused.double(), plain.double()
+    positions = torch.randn(3, 5, 3, dtype=torch.float64)
+    directions = torch.nn.functional.normalize(torch.randn(3, 3, dtype=torch.float64), dim=-1)
+    rgb_f, sigma_f, _, names = _outputs_and_grads(fused, positions, directions, autocast=False)
+    rgb_p, sigma_p, _, _ = _outputs_and_grads(plain, positions, directions, autocast=False)
+    assert "_LinearReLUBackward" not in names
+    assert torch.equal(rgb_f, rgb_p) and torch.equal(sigma_f, sigma_p)
+    layer = torch.nn.Linear(3, 4, bias=False)  # no bias: the plain path as well
+    x = torch.randn(2, 3)
+    assert torch.equal(linear_relu(x, layer), torch.relu(layer(x)))
