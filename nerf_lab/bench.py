@@ -1,7 +1,7 @@
 """Benchmark: how close training and rendering come to this machine's matmul limit.
 
     python -m nerf_lab.bench [--out bench] [--steps 5] [--cases paper,paper64,small,fast] [--full] [--compile]
-                             [--no-allocator]
+                             [--no-allocator] [--no-fuse]
 
 In one command it measures, each case in a fresh process (so each peak RSS is its own):
 
@@ -11,12 +11,16 @@ In one command it measures, each case in a fresh process (so each peak RSS is it
   ``torch.utils.flop_counter`` on the case's model), in float32 and bf16 autocast;
 * render throughput (rays/s, seconds per 100×100 image, and per 800×800 image — rendered for real with
   ``--full``, otherwise extrapolated from the 100×100 rate);
-* peak memory of training and of rendering apart (RSS on the CPU, allocated CUDA memory on a GPU).
+* peak memory of training and of rendering apart (RSS on the CPU, allocated CUDA memory on a GPU);
+* on the CPU, the share of a step's time spent in GEMM kernels (``torch.profiler``) and the GFLOP/s those
+  GEMMs reach inside the step: a gap to the bound is then time outside the matmuls, or matmuls at shapes
+  (backward's transposes, thin heads) slower than the bound's.
 
 ``--device cuda`` runs the same cases on a GPU (bf16 autocast on CUDA) and reports the same ratios.
 
 Each case runs as training runs: with ``nerf_lab.allocator.keep_freed_memory`` applied (``--no-allocator``
-measures glibc's default malloc instead) and eager fields; ``--compile`` measures ``torch.compile``d fields
+measures glibc's default malloc instead), eager fields and the fused linear + ReLU kernel (``--no-fuse``:
+``nn.Linear`` then ReLU); ``--compile`` measures ``torch.compile``d fields
 instead (the compile time is in ``warmup_s``, not the median).
 
 Prints a markdown table and writes ``<out>/bench.json`` and ``<out>/bench.md``. A benchmark, not a test:
@@ -37,6 +41,7 @@ from pathlib import Path
 import torch
 
 from nerf_lab.callbacks import peak_rss_bytes
+from nerf_lab.fused import fused_kernel_available
 
 
 @dataclass(frozen=True)
@@ -134,14 +139,36 @@ def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: s
 
 
 def matmul_flops_per_ray(case: Case) -> float:
-    """Matmul FLOPs of one training ray (coarse + fine, forward + backward), counted by torch."""
+    """Matmul FLOPs of one training ray (coarse + fine, forward + backward), counted by torch.
+
+    Counted on the unfused layers (the same function): the flop counter has no formula for oneDNN's fused op.
+    """
     from torch.utils.flop_counter import FlopCounterMode
 
-    step, _ = _train_step_fn(case, "fp32")
+    step, _ = _train_step_fn(case, "fp32", fused=False)
     n = min(case.micro_batch, 64)
     with FlopCounterMode(display=False) as counter:
         step(n)
     return counter.get_total_flops() / n
+
+
+#: the ops that run the MLP's GEMMs on the CPU (oneDNN's fused linear + bias + ReLU among them)
+MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::matmul", "mkldnn::_linear_pointwise"})
+
+
+def matmul_share_of_step(step) -> float:
+    """The fraction of one step's CPU time spent inside GEMM kernels (``torch.profiler`` self times).
+
+    Splits a gap to the matmul bound into time outside the matmuls (1 - share) and matmuls running slower
+    than the bound's shape (the rest).
+    """
+    from torch.profiler import ProfilerActivity, profile
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        step()
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    return sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS) / total if total else float("nan")
 
 
 def _reset_peak_rss() -> bool:
@@ -190,6 +217,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     warmup_s = time.perf_counter() - warm_start
     seconds = _median_time(step, steps, warmup=0, device=device)
     train_peak = _peak_memory_mb(device)
+    matmul_share = None if device.startswith("cuda") else matmul_share_of_step(step)
     side = 100
     origins, dirs, _ = _rays(side * side, device=device)
     background = torch.ones(3, device=device)
@@ -200,7 +228,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     with _autocast(device, precision):
         render = _median_time(lambda: render_fn(origins, dirs), max(1, steps // 2), device=device)
         result = {"train_rays_per_s": case.batch / seconds, "train_step_s": seconds, "warmup_s": warmup_s,
-                  "train_peak_mb": train_peak,
+                  "train_peak_mb": train_peak, "matmul_share": matmul_share,
                   "render_rays_per_s": side * side / render, "render_100_s": render,
                   "render_800_s": render * 64, "render_800_measured": False}
         if full:
@@ -228,12 +256,13 @@ class Report:
 
 
 def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = False, allocator: bool = True,
-        device: str = "cpu") -> Report:
+        device: str = "cpu", fused: bool = True) -> Report:
     from tqdm import tqdm
 
     threads = torch.get_num_threads()
     machine = {"cpu": platform.processor() or platform.machine(), "torch": torch.__version__, "threads": threads,
                "allocator": "keep_freed_memory" if allocator else "glibc default", "device": device,
+               "linear_relu": "fused (oneDNN)" if fused and fused_kernel_available() and device == "cpu" else "unfused",
                "gpu": torch.cuda.get_device_name(device) if device.startswith("cuda") else None}
     shapes = {}
     for key in cases:
@@ -249,15 +278,17 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
     for key, precision, comp in tqdm(jobs, desc="bench", unit="case"):
         case = CASES[key]
         with ctx.Pool(1) as pool:
-            measured = pool.map(_worker, [(case, precision, steps, full, comp, allocator, device)])[0]
+            measured = pool.map(_worker, [(case, precision, steps, full, comp, allocator, device, fused)])[0]
         if key not in flops_per_ray:  # the same for both precisions
             flops_per_ray[key] = matmul_flops_per_ray(case)
         flops = flops_per_ray[key]
         shape = f"{case.micro_batch * (case.n_coarse + case.n_fine)}x{case.width}x{case.width}"
         bound = matmul[shape][precision] * 1e9 / flops
+        share = measured["matmul_share"]
+        in_step = flops * case.batch / (share * measured["train_step_s"]) / 1e9 if share else None
         report.rows.append({"case": case.name, "precision": precision, "compiled": comp, "mflop_per_ray": flops / 1e6,
                             "bound_rays_per_s": bound, "fraction_of_bound": measured["train_rays_per_s"] / bound,
-                            **measured, "config": asdict(case)})
+                            "matmul_gflops_in_step": in_step, **measured, "config": asdict(case)})
     out.mkdir(parents=True, exist_ok=True)
     (out / "bench.json").write_text(json.dumps(asdict(report), indent=2))
     (out / "bench.md").write_text(markdown(report))
@@ -268,17 +299,21 @@ def markdown(report: Report) -> str:
     m = report.machine
     where = m["gpu"] if m.get("gpu") else f"{m['threads']} threads, {m['cpu']}"
     memory = report.rows[0]["memory"] if report.rows else "RSS"
-    lines = [f"torch {m['torch']}, {where}, malloc: {m['allocator']}; memory columns: peak {memory}", "",
+    fused = f", linear+ReLU: {m['linear_relu']}" if "linear_relu" in m else ""
+    lines = [f"torch {m['torch']}, {where}, malloc: {m['allocator']}{fused}; memory columns: peak {memory}", "",
              "| matmul shape (m×k×n) | fp32 GFLOP/s | bf16 GFLOP/s |", "|---|---:|---:|"]
     lines += [f"| {shape} | {v['fp32']:.0f} | {v['bf16']:.0f} |" for shape, v in report.matmul_gflops.items()]
-    lines += ["", "| case | precision | MFLOP/ray | train rays/s | bound rays/s | of bound | train MB | "
-              "render rays/s | s / 100² image | s / 800² image | render MB |",
-              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines += ["", "| case | precision | MFLOP/ray | train rays/s | bound rays/s | of bound | matmul share of step | "
+              "GEMM GFLOP/s in step | train MB | render rays/s | s / 100² image | s / 800² image | render MB |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in report.rows:
         big = f"{r['render_800_s']:.1f}" + ("" if r["render_800_measured"] else " (est.)")
         precision = r["precision"] + (" compiled" if r.get("compiled") else "")
+        share = "—" if r.get("matmul_share") is None else f"{r['matmul_share']:.0%}"
+        in_step = "—" if r.get("matmul_gflops_in_step") is None else f"{r['matmul_gflops_in_step']:.0f}"
         lines.append(f"| {r['case']} | {precision} | {r['mflop_per_ray']:.0f} | {r['train_rays_per_s']:.0f} | "
-                     f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {r['train_peak_mb']:.0f} | "
+                     f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {share} | {in_step} | "
+                     f"{r['train_peak_mb']:.0f} | "
                      f"{r['render_rays_per_s']:.0f} | {r['render_100_s']:.2f} | {big} | {r['render_peak_mb']:.0f} |")
     return "\n".join(lines) + "\n"
 
@@ -291,6 +326,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--full", action="store_true", help="render a real 800x800 image per case (slow)")
     parser.add_argument("--compile", action="store_true", help="torch.compile the fields (instead of eager)")
     parser.add_argument("--no-allocator", action="store_true", help="glibc's default malloc settings")
+    parser.add_argument("--no-fuse", action="store_true", help="unfused linear + ReLU layers (nn.Linear, then ReLU)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
                         help="cpu or cuda[:N] (default: cuda when available)")
     args = parser.parse_args(argv)
@@ -300,7 +336,7 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         parser.error(f"unknown cases {unknown}; choose from {list(CASES)}")
     report = run(args.cases.split(","), args.steps, args.full, Path(args.out), args.compile, not args.no_allocator,
-                 args.device)
+                 args.device, not args.no_fuse)
     print(markdown(report))
     return 0
 

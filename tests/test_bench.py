@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import json
 
+import torch
+
 from nerf_lab import bench
+from nerf_lab.fused import linear_relu
+
 
 def tiny_case(**changes) -> bench.Case:
     values = dict(name="tiny 2x16", depth=2, width=16, skips=(), pos_freqs=2, dir_freqs=2, use_viewdirs=False,
@@ -25,6 +29,15 @@ def test_measure_case_reports_throughput_render_and_memory():
     assert result["train_rays_per_s"] > 0 and result["render_rays_per_s"] > 0
     assert result["render_800_s"] == result["render_100_s"] * 64 and result["render_800_measured"] is False
     assert result["train_peak_mb"] > 0 and result["render_peak_mb"] > 0 and result["memory"] == "RSS"
+    assert 0 < result["matmul_share"] < 1
+
+
+def test_matmul_share_counts_gemm_time_only():
+    a, b = torch.randn(512, 512), torch.randn(512, 512)
+    assert bench.matmul_share_of_step(lambda: a @ b) > 0.5
+    assert bench.matmul_share_of_step(lambda: (a.exp() + b).sum()) == 0.0
+    layer = torch.nn.Linear(512, 512)
+    assert bench.matmul_share_of_step(lambda: linear_relu(a, layer, fused=True)) > 0.3  # the fused kernel counts
 
 
 def test_markdown_lists_every_row(tmp_path, monkeypatch):
@@ -33,5 +46,6 @@ def test_markdown_lists_every_row(tmp_path, monkeypatch):
     rows = json.loads((tmp_path / "bench.json").read_text())["rows"]
     assert [(r["precision"], r["compiled"]) for r in rows] == [("fp32", False), ("bf16", False)]
     assert all(0 < r["fraction_of_bound"] for r in rows)
+    assert all(r["matmul_gflops_in_step"] > 0 for r in rows)
     table = (tmp_path / "bench.md").read_text()
     assert table == bench.markdown(report) and table.count("| tiny 2x16 |") == 2

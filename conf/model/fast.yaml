@@ -12,6 +12,7 @@ field:
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_activation: softplus
   density_bias: -1.0
+  fuse_linear_relu: true   # matmul + bias + ReLU as one oneDNN kernel on the CPU (nerf_lab/fused.py)
 # The coarse pass only has to find the surfaces for the importance samples: a smaller field does that,
 # and the fine field gets most of the compute.
 coarse_field:
@@ -24,6 +25,7 @@ coarse_field:
   use_viewdirs: ${model.field.use_viewdirs}
   density_activation: softplus
   density_bias: -1.0
+  fuse_linear_relu: ${model.field.fuse_linear_relu}
 n_coarse: 32
 n_fine: 32
 lr: 5.0e-3
