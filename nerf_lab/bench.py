@@ -92,6 +92,16 @@ def matmul_gflops(m: int, k: int, n: int, dtype: torch.dtype, repeats: int = 7, 
     return 2.0 * m * k * n / seconds / 1e9
 
 
+def linear_relu_ms(m: int, k: int, n: int, dtype: torch.dtype, fused: bool, repeats: int = 7,
+                   device: str = "cpu") -> float:
+    """Milliseconds of one forward linear + bias + ReLU layer, (m, k) -> (m, n): fused kernel or nn.Linear + ReLU."""
+    from nerf_lab.fused import linear_relu
+
+    x, layer = torch.randn(m, k, dtype=dtype, device=device), torch.nn.Linear(k, n, dtype=dtype, device=device)
+    with torch.no_grad():
+        return 1e3 * _median_time(lambda: linear_relu(x, layer, fused=fused), repeats, warmup=2, device=device)
+
+
 def _fields(case: Case, device: str = "cpu", fused: bool = True):
     from nerf_lab.fields import NeRFField
 
@@ -269,8 +279,13 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
         case = CASES[key]
         rows = case.micro_batch * (case.n_coarse + case.n_fine)  # a fine-pass activation matrix
         shapes[f"{rows}x{case.width}x{case.width}"] = (rows, case.width, case.width)
-    matmul = {name: {"fp32": matmul_gflops(*shape, torch.float32, device=device),
-                     "bf16": matmul_gflops(*shape, torch.bfloat16, device=device)} for name, shape in shapes.items()}
+    dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
+    matmul = {name: {key: matmul_gflops(*shape, dtype, device=device) for key, dtype in dtypes.items()}
+              for name, shape in shapes.items()}
+    for name, shape in shapes.items():  # what fusing the bias and ReLU into the GEMM saves, layer by layer
+        for key, dtype in dtypes.items():
+            matmul[name][f"{key}_layer_ms"] = linear_relu_ms(*shape, dtype, fused=False, device=device)
+            matmul[name][f"{key}_fused_layer_ms"] = linear_relu_ms(*shape, dtype, fused=True, device=device)
     report = Report(machine=machine, matmul_gflops=matmul)
     ctx = mp.get_context("spawn")
     jobs = [(key, precision, compiled) for key in cases for precision in ("fp32", "bf16")]
@@ -301,8 +316,10 @@ def markdown(report: Report) -> str:
     memory = report.rows[0]["memory"] if report.rows else "RSS"
     fused = f", linear+ReLU: {m['linear_relu']}" if "linear_relu" in m else ""
     lines = [f"torch {m['torch']}, {where}, malloc: {m['allocator']}{fused}; memory columns: peak {memory}", "",
-             "| matmul shape (m×k×n) | fp32 GFLOP/s | bf16 GFLOP/s |", "|---|---:|---:|"]
-    lines += [f"| {shape} | {v['fp32']:.0f} | {v['bf16']:.0f} |" for shape, v in report.matmul_gflops.items()]
+             "| matmul shape (m×k×n) | fp32 GFLOP/s | bf16 GFLOP/s | linear+bias+ReLU fp32 ms: nn.Linear / fused | "
+             "bf16 ms: nn.Linear / fused |", "|---|---:|---:|---:|---:|"]
+    lines += [f"| {shape} | {v['fp32']:.0f} | {v['bf16']:.0f} | {v['fp32_layer_ms']:.2f} / {v['fp32_fused_layer_ms']:.2f} | "
+              f"{v['bf16_layer_ms']:.2f} / {v['bf16_fused_layer_ms']:.2f} |" for shape, v in report.matmul_gflops.items()]
     lines += ["", "| case | precision | MFLOP/ray | train rays/s | bound rays/s | of bound | matmul share of step | "
               "GEMM GFLOP/s in step | train MB | render rays/s | s / 100² image | s / 800² image | render MB |",
               "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]

@@ -5,8 +5,8 @@ first copies the bias into every row of the output, the GEMM then accumulates in
 and writes it once more. oneDNN (PyTorch's ``mkldnn`` backend) applies the bias and the ReLU inside the GEMM
 as post-ops, on the tile still in cache. PyTorch exposes that kernel as ``torch.ops.mkldnn._linear_pointwise``
 (what ``torch.compile`` emits for linear + ReLU on the CPU) but gives it no autograd formula, so this module
-pairs it with the backward of ``relu(x @ W.T + b)``. Measured on a 2-core AVX512-BF16 CPU at a
-24576×256 by 256×256 layer: 8.5 vs 10.0 ms in bf16, 17.9 vs 23.0 ms in float32 (README: Performance).
+pairs it with the backward of ``relu(x @ W.T + b)``. ``python -m nerf_lab.bench`` times one such layer
+both ways at the MLP's shapes (README: Performance).
 
 Where the kernel does not apply (not the CPU, float64, no oneDNN) ``linear_relu`` is ``relu(linear(x))``.
 """
