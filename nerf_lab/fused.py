@@ -74,4 +74,4 @@ def linear_relu(x: Tensor, layer: nn.Linear, fused: bool = True) -> Tensor:
         return F.relu(layer(x), inplace=True)
     weight, bias = layer.weight.to(dtype), layer.bias.to(dtype)
     with torch.autocast(x.device.type, enabled=False):
-        return _LinearReLU.apply(x.to(dtype), weight, bias)
+        return _LinearReLU.apply(x.to(dtype).contiguous(), weight, bias)
