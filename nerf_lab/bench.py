@@ -227,7 +227,6 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     warmup_s = time.perf_counter() - warm_start
     seconds = _median_time(step, steps, warmup=0, device=device)
     train_peak = _peak_memory_mb(device)
-    matmul_share = None if device.startswith("cuda") else matmul_share_of_step(step)
     side = 100
     origins, dirs, _ = _rays(side * side, device=device)
     background = torch.ones(3, device=device)
@@ -238,7 +237,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     with _autocast(device, precision):
         render = _median_time(lambda: render_fn(origins, dirs), max(1, steps // 2), device=device)
         result = {"train_rays_per_s": case.batch / seconds, "train_step_s": seconds, "warmup_s": warmup_s,
-                  "train_peak_mb": train_peak, "matmul_share": matmul_share,
+                  "train_peak_mb": train_peak,
                   "render_rays_per_s": side * side / render, "render_100_s": render,
                   "render_800_s": render * 64, "render_800_measured": False}
         if full:
@@ -251,6 +250,8 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     # with no way to reset the mark, the render peak is the whole process's peak (an upper bound)
     result["render_peak_mb"] = _peak_memory_mb(device) if separate else peak_rss_bytes() / 2**20
     result["memory"] = "CUDA allocated" if device.startswith("cuda") else "RSS"
+    # profiled last: the profiled step's memory must not count towards the render's peak
+    result["matmul_share"] = None if device.startswith("cuda") else matmul_share_of_step(step)
     return result
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import contextlib
 import csv
 import math
+import statistics
 import time
 from pathlib import Path
 
@@ -524,30 +525,54 @@ def test_bf16_mixed_training_is_finite_and_tracks_float32(tmp_path, scene_cache)
     assert last < first
 
 
+def nudge_parameters_one_ulp(module: torch.nn.Module, seed: int) -> None:
+    """Move every parameter one float32 ulp up or down (random sign): a rounding-level change of the start."""
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in module.parameters():
+            sign = torch.randint(0, 2, p.shape, generator=gen).to(p.dtype) * 2 - 1
+            p.copy_(torch.nextafter(p, p + sign * torch.inf))
+
+
 @pytest.mark.slow
-def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cache):
+def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cache, monkeypatch):
     """The default preset on the default scene, 500 steps, bf16-mixed against float32 (same seed, same ray
-    batches): test PSNR within 0.3 dB; the loss curve's 100-step window means never more than 2% above
-    float32's, and within 6% either way. (Measured: within 1% in four windows; at steps 300-399 bf16-mixed's
-    loss was 5.0% below float32's, the runs having parted; README: Performance.)"""
+    batches): test PSNR within 0.3 dB, and the loss curve's 100-step window means within 2% of float32's.
+
+    "float32's curve" is the median of three float32 runs: as started, and with every initial parameter moved
+    by one ulp (two draws). One run alone is not a reference to 2%: the three float32 runs themselves part
+    by up to 7% in one window (steps 300-399, measured), as 500 steps of Adam amplify rounding-level
+    differences; bf16-mixed stays within 2% of their median in every window (README: Performance)."""
     from nerf_lab.run import train
+    from nerf_lab.system import NeRFSystem
 
     overrides = ["trainer.max_steps=500", "trainer.val_check_interval=1000", "system.turntable_frames=0",
                  "system.lpips_nets=[]", "data.test_views=5", "trainer.log_every_n_steps=1", "seed=0"]
+    configure_model = NeRFSystem.configure_model
+    runs = {"32-true": ("32-true", None), "32-true ulp 1": ("32-true", 1), "32-true ulp 2": ("32-true", 2),
+            "bf16-mixed": ("bf16-mixed", None)}
     curves, psnr = {}, {}
-    for precision in ("32-true", "bf16-mixed"):
-        cfg = compose_train([*overrides, f"paths.cache_dir={scene_cache}", f"trainer.precision={precision}"],
-                            tmp_path / precision)
+    for name, (precision, nudge_seed) in runs.items():
+        def configure_then_nudge(self, nudge_seed=nudge_seed):
+            configure_model(self)
+            if nudge_seed is not None:
+                nudge_parameters_one_ulp(self, nudge_seed)
+
+        monkeypatch.setattr(NeRFSystem, "configure_model", configure_then_nudge)
+        output_dir = tmp_path / name.replace(" ", "_")
+        cfg = compose_train([*overrides, f"paths.cache_dir={scene_cache}", f"trainer.precision={precision}"], output_dir)
         metrics, _ = train(cfg)
-        curves[precision], psnr[precision] = logged_losses(tmp_path / precision), metrics["quality"]["test"]["psnr"]
+        curves[name], psnr[name] = logged_losses(output_dir), metrics["quality"]["test"]["psnr"]
     print(f"test PSNR: {psnr}")
-    assert len(curves["32-true"]) == len(curves["bf16-mixed"]) == 500
-    gaps = {}
+    assert all(len(curve) == 500 for curve in curves.values())
+    assert curves["32-true ulp 1"] != curves["32-true"]  # the nudge did change the run
+    float32_runs = [name for name in runs if name.startswith("32-true")]
     for window in range(0, 500, 100):
-        mean = {p: sum(v for s, v in c.items() if window <= s < window + 100) / 100 for p, c in curves.items()}
-        gaps[window] = mean["bf16-mixed"] / mean["32-true"] - 1.0
-        print(f"steps {window}-{window + 99}: mean train/loss {mean}, bf16 gap {gaps[window]:+.2%}")
-    assert all(gap <= 0.02 for gap in gaps.values()), gaps
-    assert all(abs(gap) <= 0.06 for gap in gaps.values()), gaps
+        mean = {name: sum(v for s, v in c.items() if window <= s < window + 100) / 100 for name, c in curves.items()}
+        reference = statistics.median(mean[name] for name in float32_runs)
+        spread = [mean[name] / reference - 1.0 for name in float32_runs]
+        gap = mean["bf16-mixed"] / reference - 1.0
+        print(f"steps {window}-{window + 99}: bf16 gap {gap:+.2%}, float32 runs {min(spread):+.2%} .. {max(spread):+.2%}")
+        assert abs(gap) <= 0.02, (window, mean)
     assert abs(psnr["bf16-mixed"] - psnr["32-true"]) <= 0.3, psnr
     assert psnr["32-true"] > 20.0  # and it learned the scene
