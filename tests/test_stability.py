@@ -542,7 +542,9 @@ def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cac
     "float32's curve" is the median of three float32 runs: as started, and with every initial parameter moved
     by one ulp (two draws). One run alone is not a reference to 2%: the three float32 runs themselves part
     by up to 7% in one window (steps 300-399, measured), as 500 steps of Adam amplify rounding-level
-    differences; bf16-mixed stays within 2% of their median in every window (README: Performance)."""
+    differences; bf16-mixed stayed within 2% of their median in every window in both runs measured (max
+    +1.84%), and the test allows it the float32 runs' own envelope plus 2% where that is wider (README:
+    Performance)."""
     from nerf_lab.run import train
     from nerf_lab.system import NeRFSystem
 
@@ -573,6 +575,11 @@ def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cac
         spread = [mean[name] / reference - 1.0 for name in float32_runs]
         gap = mean["bf16-mixed"] / reference - 1.0
         print(f"steps {window}-{window + 99}: bf16 gap {gap:+.2%}, float32 runs {min(spread):+.2%} .. {max(spread):+.2%}")
-        assert abs(gap) <= 0.02, (window, mean)
+        # measured within 2% of the median in every window (max +1.84%, two runs; bf16-mixed's oneDNN kernels
+        # are not bitwise reproducible run to run); where the float32 runs themselves part by more, within 2%
+        # of their envelope
+        assert abs(gap) <= 0.02 or min(spread) - 0.02 <= gap <= max(spread) + 0.02, (window, mean)
+    whole = {name: sum(c.values()) / len(c) for name, c in curves.items()}
+    assert abs(whole["bf16-mixed"] / statistics.median(whole[n] for n in float32_runs) - 1.0) <= 0.02, whole
     assert abs(psnr["bf16-mixed"] - psnr["32-true"]) <= 0.3, psnr
     assert psnr["32-true"] > 20.0  # and it learned the scene
