@@ -13,6 +13,8 @@ Where the kernel does not apply (not the CPU, float64, no oneDNN) ``linear_relu`
 
 from __future__ import annotations
 
+import functools
+
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -20,8 +22,9 @@ from torch import Tensor, nn
 _FUSABLE_DTYPES = (torch.float32, torch.bfloat16)
 
 
+@functools.cache
 def fused_kernel_available() -> bool:
-    """Whether this PyTorch build has the oneDNN linear + pointwise kernel."""
+    """Whether this PyTorch build has the oneDNN linear + pointwise kernel (asked once, not per layer call)."""
     return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
 
 
