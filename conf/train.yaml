@@ -42,6 +42,7 @@ system:
   n_fine: ${model.n_fine}
   near: ${data.near}
   far: ${data.far}
+  last_interval: ${model.last_interval}
   background: ${data.background}
   loss_weights:
     coarse: 1.0

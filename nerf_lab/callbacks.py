@@ -1,13 +1,17 @@
-"""Callbacks: the cost meter that records what a run's accuracy cost in time, memory and throughput."""
+"""Callbacks: the cost meter that records what a run's accuracy cost in time, memory and throughput, and the
+collapse guard that notices when training has fallen into an empty (background-only) scene."""
 
 from __future__ import annotations
 
+import logging
 import resource
 import sys
 import time
 
 import lightning.pytorch as pl
 import torch
+
+log = logging.getLogger(__name__)
 
 
 def peak_rss_bytes() -> int:
@@ -82,3 +86,122 @@ class CostMeter(pl.Callback):
         if pl_module is not None and hasattr(pl_module, "parameter_count"):
             out["parameters"] = pl_module.parameter_count()
         return out
+
+
+def foreground_mask(images: torch.Tensor, alphas: torch.Tensor | None, background: torch.Tensor | None,
+                    colour_tol: float = 0.1) -> torch.Tensor:
+    """Pixels that show the scene rather than the background: alpha > 0.5 (where the views have alpha)
+    and a colour more than ``colour_tol`` (in any channel) away from the background.
+
+    Args:
+        images: (..., 3) in [0, 1], blended onto ``background``; alphas: (...) or None; background: (3,) or None (black).
+
+    Returns:
+        (...) bool.
+    """
+    bg = torch.zeros(3) if background is None else background.to(images)
+    mask = (images - bg).abs().amax(dim=-1) > colour_tol
+    if alphas is not None:
+        mask &= alphas > 0.5
+    return mask
+
+
+class CollapseGuard(pl.Callback):
+    """Detects the empty-scene collapse: on training rays whose target is foreground, the rendering has
+    become the background (opacity ~0, or opaque in the background's colour) and has stopped improving.
+
+    Every ``check_every`` steps it renders ``probe_rays`` fixed foreground training rays (deterministic,
+    no gradient) and logs ``guard/fg_opacity``, ``guard/fg_psnr`` and ``guard/fg_background_share``: the
+    share of those rays rendered within ``colour_tol`` of the background colour. A check counts as
+    collapsed when more than ``background_share`` of them look like background; ``patience`` collapsed
+    checks in a row, after ``min_step``, with fg PSNR not improving by ``min_improvement_db``, is a
+    collapse. Then it warns once with what to try, records the step, and with ``restart`` asks the run
+    (``nerf_lab.run``) to start again from a fresh initialisation with the next seed, at most
+    ``max_restarts`` times.
+    """
+
+    def __init__(self, check_every: int = 50, probe_rays: int = 512, min_step: int = 200, patience: int = 4,
+                 background_share: float = 0.9, colour_tol: float = 0.1, min_improvement_db: float = 0.5,
+                 restart: bool = True, max_restarts: int = 2) -> None:
+        if check_every < 1 or probe_rays < 1 or patience < 1 or max_restarts < 0:
+            raise ValueError("callbacks.collapse_guard: check_every, probe_rays and patience must be >= 1, "
+                             "max_restarts >= 0")
+        self.check_every, self.probe_rays, self.min_step, self.patience = check_every, probe_rays, min_step, patience
+        self.background_share, self.colour_tol = background_share, colour_tol
+        self.min_improvement_db = min_improvement_db
+        self.restart, self.max_restarts = restart, max_restarts
+        self.history: list[dict] = []
+        self.collapse_step: int | None = None
+        self.restart_requested = False
+        self._probe: dict[str, torch.Tensor] | None = None
+
+    def on_fit_start(self, trainer, pl_module) -> None:
+        data = getattr(trainer, "datamodule", None)
+        views = getattr(data, "train_views", None) if data is not None else None
+        self._probe = None
+        if views is None or views.images is None:
+            return
+        background = getattr(pl_module, "background", None)
+        mask = foreground_mask(views.images, views.alphas, None if background is None else background.cpu(),
+                               self.colour_tol).reshape(-1)
+        index = mask.nonzero().squeeze(-1)
+        if index.numel() < 16:
+            log.info("collapse guard off: the training views have %d foreground pixels", index.numel())
+            return
+        pick = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))[: self.probe_rays]
+        rows = index[pick]
+        self._probe = {"origins": data.train_origins.reshape(-1, 3)[rows], "directions": data.train_directions.reshape(-1, 3)[rows],
+                       "rgb": views.images.reshape(-1, 3)[rows]}
+
+    @torch.no_grad()
+    def measure(self, pl_module) -> dict[str, float]:
+        """fg opacity, fg PSNR and the share of fg rays rendered as background, on the probe rays."""
+        probe = {k: v.to(pl_module.device) for k, v in self._probe.items()}
+        with pl_module.trainer.precision_plugin.forward_context():
+            out = pl_module.render_views(probe["origins"], probe["directions"])
+        rgb = out["rgb"].float()
+        bg = torch.zeros(3, device=rgb.device) if pl_module.background is None else pl_module.background.to(rgb)
+        looks_empty = (rgb - bg).abs().amax(dim=-1) <= self.colour_tol
+        mse = torch.mean((rgb - probe["rgb"]) ** 2).clamp_min(1e-10)
+        return {"fg_opacity": float(out["opacity"].mean()), "fg_psnr": float(-10 * torch.log10(mse)),
+                "fg_background_share": float(looks_empty.float().mean())}
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        step = trainer.global_step
+        if self._probe is None or step % self.check_every or self.collapse_step is not None:
+            return
+        was_training = pl_module.training
+        pl_module.eval()
+        stats = self.measure(pl_module)
+        pl_module.train(was_training)
+        self.history.append({"step": step, **stats})
+        pl_module.log_dict({f"guard/{k}": v for k, v in stats.items()})
+        if self.collapsed(step):
+            self.on_collapse(trainer, step)
+
+    def collapsed(self, step: int) -> bool:
+        """``patience`` checks in a row look like background, past ``min_step``, without fg PSNR improving."""
+        recent = self.history[-self.patience:]
+        if step < self.min_step or len(recent) < self.patience:
+            return False
+        if any(h["fg_background_share"] <= self.background_share for h in recent):
+            return False
+        return recent[-1]["fg_psnr"] - recent[0]["fg_psnr"] < self.min_improvement_db
+
+    def on_collapse(self, trainer, step: int) -> None:
+        self.collapse_step = step
+        will_restart = self.restart and getattr(trainer, "collapse_restarts", 0) < self.max_restarts
+        log.warning(
+            "collapse detected at step %d: the foreground training rays render as the background "
+            "(%.0f%% of them; fg opacity %.3f, fg PSNR %.2f dB, not improving). %s Things to try: "
+            "data.precrop_steps (train on the image centre first), a lower model.lr, "
+            "model.last_interval=far, another seed.", step, 100 * self.history[-1]["fg_background_share"],
+            self.history[-1]["fg_opacity"], self.history[-1]["fg_psnr"],
+            "Restarting from a fresh initialisation with the next seed." if will_restart else "Training goes on.")
+        if will_restart:
+            self.restart_requested = True
+            trainer.should_stop = True
+
+    def summary(self) -> dict:
+        return {"collapse_detected": self.collapse_step is not None, "collapse_step": self.collapse_step,
+                "checks": len(self.history), "last_check": self.history[-1] if self.history else None}

@@ -22,7 +22,7 @@ def composite(
     sigma: Tensor,
     t: Tensor,
     background: Tensor | None = None,
-    last_delta: float = LAST_DELTA,
+    last_delta: float | Tensor = LAST_DELTA,
 ) -> dict[str, Tensor]:
     """Alpha-composite samples along each ray (NeRF eq. 3), in float32 whatever the enclosing autocast
     (float64 when sigma or t is float64, so it can be gradchecked).
@@ -36,7 +36,7 @@ def composite(
         sigma: (n_rays, n_samples) densities.
         t: (n_rays, n_samples) sorted sample depths along unit-length rays.
         background: (3,) or (n_rays, 3) colour seen through the unabsorbed remainder; None means black.
-        last_delta: length given to the last interval.
+        last_delta: length given to the last interval: a float, or (n_rays,) per ray (e.g. ``far - t[:, -1]``).
 
     Returns:
         dict with ``weights`` (n_rays, n_samples), ``opacity`` (n_rays,), ``depth`` (n_rays,) — the
@@ -48,7 +48,9 @@ def composite(
     with torch.autocast(device_type=sigma.device.type, enabled=False):
         dtype = torch.promote_types(torch.promote_types(sigma.dtype, t.dtype), torch.float32)
         sigma, t = sigma.to(dtype).clamp(0.0, MAX_DENSITY), t.to(dtype)
-        delta = torch.cat([t[:, 1:] - t[:, :-1], torch.full_like(t[:, :1], last_delta)], dim=-1).clamp_min(0.0)
+        last = (last_delta.to(t).reshape(-1, 1).expand(t.shape[0], 1) if isinstance(last_delta, Tensor)
+                else torch.full_like(t[:, :1], last_delta))
+        delta = torch.cat([t[:, 1:] - t[:, :-1], last], dim=-1).clamp_min(0.0)
         optical_depth = sigma * delta
         alpha = -torch.expm1(-optical_depth)
         before = torch.cat([torch.zeros_like(optical_depth[:, :1]), torch.cumsum(optical_depth[:, :-1], dim=-1)], dim=-1)
@@ -74,12 +76,24 @@ def composite(
 
 @dataclass(frozen=True)
 class RaySamplingConfig:
-    """How many samples each pass takes along [near, far]."""
+    """How many samples each pass takes along [near, far], and how long the last interval is.
+
+    ``last_delta``: the NeRF paper's ``LAST_DELTA`` (1e10) makes the last sample absorb whatever is left
+    of the ray, so a ray shows the background only where the field's density there is exactly 0; ``None``
+    ends the last interval at ``far`` (the scene is bounded by [near, far] and the background lies
+    beyond), so any small density shows it. A softplus density is never exactly 0: with 1e10 it makes
+    every ray opaque and a background-heavy scene collapses (README: Start-up).
+    """
 
     n_coarse: int = 64
     n_fine: int = 128
     near: float = 2.0
     far: float = 6.0
+    last_delta: float | None = LAST_DELTA
+
+    def last_interval(self, t: Tensor) -> float | Tensor:
+        """The last interval's length for sorted samples ``t`` (n_rays, n_samples): a float or (n_rays,)."""
+        return self.last_delta if self.last_delta is not None else (self.far - t[:, -1]).clamp_min(0.0)
 
 
 def render_rays(
@@ -111,7 +125,7 @@ def render_rays(
         rgb, sigma = coarse_field(points, directions)
     else:
         rgb, sigma = None, coarse_field.density(points)
-    coarse = composite(rgb, sigma, t_coarse, background)
+    coarse = composite(rgb, sigma, t_coarse, background, sampling.last_interval(t_coarse))
     out = {f"{k}_coarse": v for k, v in coarse.items() if k != "weights"}
     if fine_field is None or sampling.n_fine == 0:
         out.update({k: v for k, v in coarse.items() if k != "weights"})
@@ -121,7 +135,7 @@ def render_rays(
     t_fine = torch.sort(torch.cat([t_coarse, t_importance], dim=-1), dim=-1).values
     points = origins[:, None, :] + directions[:, None, :] * t_fine[..., None]
     rgb, sigma = fine_field(points, directions)
-    fine = composite(rgb, sigma, t_fine, background)
+    fine = composite(rgb, sigma, t_fine, background, sampling.last_interval(t_fine))
     out.update({k: v for k, v in fine.items() if k != "weights"})
     return out
 

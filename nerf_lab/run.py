@@ -14,6 +14,8 @@ import hydra
 import lightning.pytorch as pl
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from nerf_lab.callbacks import CollapseGuard
+
 log = logging.getLogger(__name__)
 
 CONFIG_GROUPS = ("data", "model", "loss", "scheduler", "trainer", "callbacks", "logger", "paths", "hydra",
@@ -97,19 +99,56 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         OmegaConf.save(cfg, recipe)
     if cfg.get("allocator") is not None:
         hydra.utils.call(cfg.allocator)
-    pl.seed_everything(cfg.seed, workers=True, verbose=False)
     datamodule = hydra.utils.instantiate(cfg.data)
-    system = hydra.utils.instantiate(cfg.system)
-    callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
-    loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
-    trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-    trainer.fit(system, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    system, trainer, callbacks, restarts = fit_with_restarts(cfg, datamodule, recipe)
     trainer.test(system, datamodule=datamodule, verbose=False)
-    cost = next((c for c in callbacks if hasattr(c, "summary")), None)
-    metrics = collect_metrics(system, datamodule, cfg, cost.summary(system) if cost else {})
+    cost = next((c for c in callbacks if hasattr(c, "summary") and hasattr(c, "fit_seconds")), None)
+    cost_summary = cost.summary(system) if cost else {}
+    cost_summary["restarts_wall_s"] = round(sum(a["train_wall_s"] for a in restarts), 3)
+    metrics = collect_metrics(system, datamodule, cfg, cost_summary)
+    guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
+    metrics["collapse_guard"] = {**(guard.summary() if guard else {"collapse_detected": False, "enabled": False}),
+                                 "restarts": len(restarts), "attempts": restarts, "seed": cfg.seed}
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
     return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
+
+
+def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path):
+    """Build the system, callbacks and trainer from ``cfg`` and fit. When the collapse guard asks for a
+    restart, the collapsed attempt's ``checkpoints/``, ``logs/`` and ``renders/`` move to
+    ``attempts/<k>/`` and everything is built again from a fresh initialisation with the next seed, as a
+    run started with that seed would be (``cfg.seed`` and the saved recipe then hold the seed that made
+    the final weights). Returns (system, trainer, callbacks, the collapsed attempts)."""
+    out = Path(cfg.paths.output_dir)
+    attempts: list[dict[str, Any]] = []
+    ckpt_path = cfg.get("ckpt_path")
+    while True:
+        pl.seed_everything(cfg.seed, workers=True, verbose=False)
+        system = hydra.utils.instantiate(cfg.system)
+        callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+        loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
+        trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
+        trainer.collapse_restarts = len(attempts)  # read by the guard: may it restart again?
+        trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
+        guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
+        if guard is None or not guard.restart_requested:
+            return system, trainer, callbacks, attempts
+        cost = next((c for c in callbacks if hasattr(c, "fit_seconds")), None)
+        attempt_dir = out / "attempts" / str(len(attempts))
+        attempt_dir.mkdir(parents=True, exist_ok=True)
+        for name in ("checkpoints", "logs", "renders"):
+            if (out / name).exists():
+                os.replace(out / name, attempt_dir / name)
+        attempts.append({"seed": int(cfg.seed), "collapse_step": guard.collapse_step, "dir": str(attempt_dir),
+                         "train_wall_s": round(cost.fit_seconds, 3) if cost else 0.0,
+                         "train_step_s": round(cost.step_seconds, 3) if cost else 0.0,
+                         "last_check": guard.history[-1] if guard.history else None})
+        cfg.seed = int(cfg.seed) + 1
+        ckpt_path = None  # a fresh start, not a resume of the collapsed weights
+        if recipe.is_file():
+            OmegaConf.save(cfg, recipe)
+        log.warning("restart %d: seed %d", len(attempts), cfg.seed)
 
 
 def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str, Any]:

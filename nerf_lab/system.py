@@ -4,6 +4,7 @@ the test pass that writes renders and per-view metrics."""
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -13,18 +14,42 @@ import torch
 from torch import Tensor, nn
 
 from nerf_lab import metrics
-from nerf_lab.rendering import RaySamplingConfig, render_image, render_rays
+from nerf_lab.rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
 from nerf_lab.visualize import save_depth_png, save_gif, save_png
 
 log = logging.getLogger(__name__)
 
 
-def exponential_decay(optimizer: torch.optim.Optimizer, final_ratio: float, total_steps: int) -> torch.optim.lr_scheduler.LambdaLR:
+def warmup_factor(step: int, warmup_steps: int, start_ratio: float) -> float:
+    """mip-NeRF's learning-rate delay: from ``start_ratio`` up to 1 over ``warmup_steps`` along a quarter sine
+    (1 from ``warmup_steps`` on; 1 always when ``warmup_steps`` is 0)."""
+    if warmup_steps <= 0:
+        return 1.0
+    return start_ratio + (1.0 - start_ratio) * math.sin(0.5 * math.pi * min(step / warmup_steps, 1.0))
+
+
+def exponential_decay(optimizer: torch.optim.Optimizer, final_ratio: float, total_steps: int,
+                      warmup_steps: int = 0, warmup_start_ratio: float = 0.01) -> torch.optim.lr_scheduler.LambdaLR:
     """Learning rate decayed exponentially from its initial value to ``final_ratio`` × it at ``total_steps``
-    (NeRF decays to 0.1× over its run)."""
+    (NeRF decays to 0.1× over its run), times a warm-up over the first ``warmup_steps`` that starts at
+    ``warmup_start_ratio`` × (mip-NeRF's ``lr_delay_steps``/``lr_delay_mult``; it keeps the first large
+    Adam steps from pushing a background-heavy scene into the empty-scene collapse)."""
     if not 0 < final_ratio <= 1 or total_steps < 1:
         raise ValueError(f"need 0 < final_ratio <= 1 and total_steps >= 1, got {final_ratio}, {total_steps}")
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, lambda step: final_ratio ** (min(step, total_steps) / total_steps))
+    if warmup_steps < 0 or not 0 < warmup_start_ratio <= 1:
+        raise ValueError(f"need warmup_steps >= 0 and 0 < warmup_start_ratio <= 1, got {warmup_steps}, {warmup_start_ratio}")
+    return torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: final_ratio ** (min(step, total_steps) / total_steps)
+        * warmup_factor(step, warmup_steps, warmup_start_ratio))
+
+
+def last_delta(last_interval: str) -> float | None:
+    """``system.last_interval``: ``infinite`` (the paper's 1e10) or ``far`` (the last interval ends at far)."""
+    if last_interval == "infinite":
+        return LAST_DELTA
+    if last_interval == "far":
+        return None
+    raise ValueError(f"system.last_interval must be 'infinite' or 'far', got {last_interval!r}")
 
 
 class NeRFSystem(pl.LightningModule):
@@ -46,6 +71,7 @@ class NeRFSystem(pl.LightningModule):
         n_fine: int = 128,
         near: float = 2.0,
         far: float = 6.0,
+        last_interval: str = "infinite",
         background: tuple[float, float, float] | None = (1.0, 1.0, 1.0),
         loss_weights: Mapping[str, float] | None = None,
         micro_batch: int = 256,
@@ -61,7 +87,7 @@ class NeRFSystem(pl.LightningModule):
         self.coarse_field, self.fine_field, self.loss = coarse_field, fine_field, loss
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.sampling = RaySamplingConfig(n_coarse=n_coarse, n_fine=n_fine if fine_field is not None else 0,
-                                          near=float(near), far=float(far))
+                                          near=float(near), far=float(far), last_delta=last_delta(last_interval))
         self.register_buffer("background", None if background is None else torch.tensor(background, dtype=torch.float32),
                              persistent=False)
         self.loss_weights = dict(loss_weights or {"coarse": 1.0, "fine": 1.0})

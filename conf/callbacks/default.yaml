@@ -14,3 +14,16 @@ progress_bar:
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: step
+# Watches fixed foreground training rays for the empty-scene collapse (README: Start-up); on a collapse it
+# warns, records it in metrics.json and, with restart, starts again from a fresh init with the next seed.
+collapse_guard:
+  _target_: nerf_lab.callbacks.CollapseGuard
+  check_every: 50          # steps between checks (each renders probe_rays rays, no gradient)
+  probe_rays: 512
+  min_step: 200            # no verdict before this step
+  patience: 4              # collapsed checks in a row that make a collapse
+  background_share: 0.9    # a check is collapsed when more than this share of fg rays render as background
+  colour_tol: 0.1          # "as background": every channel within this of the background colour
+  min_improvement_db: 0.5  # ... and fg PSNR rose less than this over those checks
+  restart: true
+  max_restarts: 2

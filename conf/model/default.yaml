@@ -14,4 +14,5 @@ coarse_field: ${model.field}   # the coarse pass uses the same architecture
 n_coarse: 64
 n_fine: 128
 lr: 5.0e-4
+last_interval: infinite
 micro_batch: 128

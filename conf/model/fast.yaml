@@ -29,4 +29,5 @@ coarse_field:
 n_coarse: 32
 n_fine: 32
 lr: 5.0e-3
+last_interval: infinite
 micro_batch: 256

@@ -14,4 +14,5 @@ coarse_field: ${model.field}   # the coarse pass uses the same architecture
 n_coarse: 32
 n_fine: 32
 lr: 2.0e-3
+last_interval: infinite
 micro_batch: 256

@@ -3,3 +3,6 @@ _target_: nerf_lab.system.exponential_decay
 _partial_: true
 final_ratio: 0.1
 total_steps: ${trainer.max_steps}
+# mip-NeRF's lr delay: the lr rises from warmup_start_ratio x to 1x over warmup_steps (quarter sine)
+warmup_steps: 0
+warmup_start_ratio: 0.01

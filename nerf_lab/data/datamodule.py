@@ -9,7 +9,7 @@ from pathlib import Path
 import lightning.pytorch as pl
 import torch
 from torch import Tensor
-from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler
+from torch.utils.data import DataLoader, Dataset
 
 from nerf_lab.cameras import rays_from_pose, spherical_pose
 from nerf_lab.data.blender import ViewSet, load_split
@@ -84,6 +84,39 @@ class ImageViews(Dataset):
         return item
 
 
+def central_ray_indices(n_views: int, height: int, width: int, frac: float) -> Tensor:
+    """Flat indices (into n_views × height × width rays, row-major) of the central ``frac`` × ``frac`` of
+    every view (NeRF's ``precrop_frac``). Returns (n,) int64."""
+    ch, cw = max(1, round(height * frac)), max(1, round(width * frac))
+    top, left = (height - ch) // 2, (width - cw) // 2
+    rows = torch.arange(top, top + ch)[:, None] * width + torch.arange(left, left + cw)[None, :]
+    return (torch.arange(n_views)[:, None] * (height * width) + rows.reshape(1, -1)).reshape(-1)
+
+
+class RayBatchSampler(torch.utils.data.Sampler):
+    """Index lists of ``batch_size`` rays per step: a fresh permutation of all rays each epoch, except
+    that the first ``precrop_steps`` steps (counted from ``start_step``, so a resumed run does not crop
+    again) draw from ``precrop`` indices only (with replacement), as NeRF's ``precrop_iters``.
+    Randomness comes from torch's global generator, seeded by the run's seed."""
+
+    def __init__(self, n_rays: int, batch_size: int, precrop: Tensor | None = None, precrop_steps: int = 0,
+                 start_step: int = 0) -> None:
+        self.n_rays, self.batch_size = n_rays, batch_size
+        self.precrop, self.precrop_steps, self.step = precrop, precrop_steps, start_step
+
+    def __len__(self) -> int:
+        return self.n_rays // self.batch_size
+
+    def __iter__(self):
+        order = torch.randperm(self.n_rays)
+        for b in range(len(self)):
+            if self.precrop is not None and self.step < self.precrop_steps:
+                yield self.precrop[torch.randint(self.precrop.numel(), (self.batch_size,))].tolist()
+            else:
+                yield order[b * self.batch_size:(b + 1) * self.batch_size].tolist()
+            self.step += 1
+
+
 def _unbatched(batch):
     return batch
 
@@ -97,6 +130,10 @@ class NeRFDataModule(pl.LightningDataModule):
         batch_mode: ``rays`` (shuffled over all pixels of all training views) or ``patches``
             (``n_patches`` patches of ``patch_size``² pixels; ``batch_size`` is then ignored).
         resolution: working image width in pixels (aspect kept); None keeps the files' size.
+        precrop_steps, precrop_frac: for the first ``precrop_steps`` steps, ray batches come from the
+            central ``precrop_frac`` of each training view (NeRF's ``precrop_iters``/``precrop_frac``): on a
+            scene that is mostly background the object then fills more of each batch, which keeps early
+            training out of the empty-scene collapse (README: Start-up). 0 turns it off.
     """
 
     def __init__(
@@ -114,6 +151,8 @@ class NeRFDataModule(pl.LightningDataModule):
         n_patches: int = 1,
         val_views: int | None = None,
         test_views: int | None = None,
+        precrop_steps: int = 0,
+        precrop_frac: float = 0.5,
     ) -> None:
         super().__init__()
         if (root is None) == (scene is None):
@@ -126,6 +165,9 @@ class NeRFDataModule(pl.LightningDataModule):
         self.batch_size, self.batch_mode = batch_size, batch_mode
         self.patch_size, self.n_patches = patch_size, n_patches
         self.val_views, self.test_views = val_views, test_views
+        if precrop_steps < 0 or not 0 < precrop_frac <= 1:
+            raise ValueError(f"need data.precrop_steps >= 0 and 0 < data.precrop_frac <= 1, got {precrop_steps}, {precrop_frac}")
+        self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
         self.splits: dict[str, ViewSet] = {}
 
     @property
@@ -165,7 +207,11 @@ class NeRFDataModule(pl.LightningDataModule):
                                    self.n_patches, max(1, n_rays // per_batch))
             return DataLoader(dataset, batch_size=None, shuffle=False, collate_fn=_unbatched)
         dataset = RayBatches(self.train_origins, self.train_directions, images)
-        sampler = BatchSampler(RandomSampler(dataset), batch_size=self.batch_size, drop_last=True)
+        n, height, width, _ = images.shape
+        precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
+        trainer = getattr(self, "trainer", None)
+        sampler = RayBatchSampler(len(dataset), self.batch_size, precrop, self.precrop_steps,
+                                  start_step=trainer.global_step if trainer is not None else 0)
         return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
 
     def _image_loader(self, split: str) -> DataLoader:

@@ -1,0 +1,15 @@
+"""A field forced into the empty-scene collapse, for the collapse guard's tests: its density is zero, so
+every ray renders the background whatever it is trained on."""
+
+from __future__ import annotations
+
+from torch import Tensor
+
+from nerf_lab.fields import NeRFField
+
+
+class ZeroDensityField(NeRFField):
+    """A NeRFField whose density is multiplied by 0 (so it stays in the graph, with zero gradient)."""
+
+    def _density(self, h: Tensor) -> Tensor:
+        return super()._density(h) * 0.0
