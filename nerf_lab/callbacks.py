@@ -124,7 +124,9 @@ class CollapseGuard(pl.Callback):
                  background_share: float = 0.9, colour_tol: float = 0.1, min_improvement_db: float = 0.5,
                  restart: bool = True, max_restarts: int = 2) -> None:
         if check_every < 1 or probe_rays < 1 or patience < 1 or max_restarts < 0:
-            raise ValueError("callbacks.collapse_guard: check_every, probe_rays and patience must be >= 1, "
+            from nerf_lab.errors import UserInputError
+
+            raise UserInputError("callbacks.collapse_guard: check_every, probe_rays and patience must be >= 1, "
                              "max_restarts >= 0")
         self.check_every, self.probe_rays, self.min_step, self.patience = check_every, probe_rays, min_step, patience
         self.background_share, self.colour_tol = background_share, colour_tol

@@ -107,7 +107,10 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     cost_summary["restarts_wall_s"] = round(sum(a["train_wall_s"] for a in restarts), 3)
     metrics = collect_metrics(system, datamodule, cfg, cost_summary)
     guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
-    metrics["collapse_guard"] = {**(guard.summary() if guard else {"collapse_detected": False, "enabled": False}),
+    final = guard.summary() if guard else {"collapse_detected": False, "enabled": False}
+    # collapse_detected: in any attempt; final_collapsed: the attempt whose weights were tested
+    metrics["collapse_guard"] = {**final, "collapse_detected": final["collapse_detected"] or bool(restarts),
+                                 "final_collapsed": final["collapse_detected"],
                                  "restarts": len(restarts), "attempts": restarts, "seed": cfg.seed}
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)

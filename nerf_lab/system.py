@@ -37,19 +37,23 @@ def exponential_decay(optimizer: torch.optim.Optimizer, final_ratio: float, tota
     if not 0 < final_ratio <= 1 or total_steps < 1:
         raise ValueError(f"need 0 < final_ratio <= 1 and total_steps >= 1, got {final_ratio}, {total_steps}")
     if warmup_steps < 0 or not 0 < warmup_start_ratio <= 1:
-        raise ValueError(f"need warmup_steps >= 0 and 0 < warmup_start_ratio <= 1, got {warmup_steps}, {warmup_start_ratio}")
+        from nerf_lab.errors import UserInputError
+
+        raise UserInputError(f"scheduler: need warmup_steps >= 0 and 0 < warmup_start_ratio <= 1, got {warmup_steps}, {warmup_start_ratio}")
     return torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda step: final_ratio ** (min(step, total_steps) / total_steps)
         * warmup_factor(step, warmup_steps, warmup_start_ratio))
 
 
 def last_delta(last_interval: str) -> float | None:
-    """``system.last_interval``: ``infinite`` (the paper's 1e10) or ``far`` (the last interval ends at far)."""
+    """``model.last_interval``: ``infinite`` (the paper's 1e10) or ``far`` (the last interval ends at far)."""
     if last_interval == "infinite":
         return LAST_DELTA
     if last_interval == "far":
         return None
-    raise ValueError(f"system.last_interval must be 'infinite' or 'far', got {last_interval!r}")
+    from nerf_lab.errors import UserInputError
+
+    raise UserInputError(f"model.last_interval must be 'infinite' or 'far', got {last_interval!r}")
 
 
 class NeRFSystem(pl.LightningModule):

@@ -100,7 +100,8 @@ def test_a_restart_starts_fresh_with_the_next_seed_and_keeps_the_run_dir_consist
     metrics, objects = train(cfg)
     guard = metrics["collapse_guard"]
     assert guard["restarts"] == 1 and guard["attempts"][0]["seed"] == 0 and guard["attempts"][0]["collapse_step"] == 4
-    assert guard["seed"] == 1 and guard["collapse_detected"] is True  # the second attempt collapsed too: no more restarts
+    assert guard["seed"] == 1 and guard["final_collapsed"] is True  # the second attempt collapsed too: no more restarts
+    assert guard["collapse_detected"] is True
     assert metrics["cost"]["restarts_wall_s"] > 0 and metrics["cost"]["steps"] == 10
     # the collapsed attempt's files moved aside; the run dir's own are the final attempt's
     assert (out / "attempts" / "0" / "logs" / "metrics.csv").is_file()
@@ -115,3 +116,21 @@ def test_a_restart_starts_fresh_with_the_next_seed_and_keeps_the_run_dir_consist
     for name, value in objects["system"].state_dict().items():
         torch.testing.assert_close(value, fresh["system"].state_dict()[name], msg=name)
     assert any(not torch.equal(first[n], v) for n, v in objects["system"].state_dict().items())
+
+
+def test_the_old_preset_collapses_on_a_mostly_empty_scene_and_the_defaults_train(tmp_path, scene_cache):
+    """The thin scene (a small dark object, ~5% of the pixels): the CPU preset as it was (paper's infinite
+    last interval, no precrop) renders only the background; with the defaults it learns the object."""
+    common = ["data.scene=thin", "data.resolution=32", "trainer.max_steps=150", "data.precrop_steps=75",
+              "system.lpips_nets=[]", "system.turntable_frames=0", "data.test_views=4", "data.val_views=1",
+              "trainer.val_check_interval=1000", "callbacks.model_checkpoint=null",
+              "callbacks.collapse_guard.restart=false", "callbacks.collapse_guard.check_every=25",
+              "callbacks.collapse_guard.min_step=100", "callbacks.collapse_guard.patience=2",
+              f"paths.cache_dir={scene_cache}"]
+    old, _ = train(compose_train([*common, "model.last_interval=infinite", "data.precrop_steps=0"], tmp_path / "old"))
+    new, _ = train(compose_train(common, tmp_path / "new"))
+    assert old["collapse_guard"]["collapse_detected"] is True
+    assert old["collapse_guard"]["last_check"]["fg_background_share"] > 0.9
+    assert new["collapse_guard"]["collapse_detected"] is False
+    assert new["collapse_guard"]["last_check"]["fg_background_share"] < 0.5
+    assert new["quality"]["test"]["psnr"] > old["quality"]["test"]["psnr"] + 3.0

@@ -28,3 +28,38 @@ def test_partial_opacity_shows_background_and_finite_last_delta():
     torch.testing.assert_close(out["opacity"], torch.tensor([alpha]))
     torch.testing.assert_close(out["rgb"][0], (1 - alpha) * torch.tensor([0.2, 0.4, 0.6]))
     torch.testing.assert_close(out["depth"], torch.tensor([2.0]))
+
+
+def test_a_last_interval_that_ends_at_far_shows_the_background_through_thin_density():
+    """Constant density sigma over [near, far]: with the last interval ending at far, opacity is exactly
+    1 - exp(-sigma (far - t_0)) per ray (each ray its own last length); with the paper's 1e10 it is 1."""
+    from nerf_lab.rendering import LAST_DELTA, RaySamplingConfig
+
+    t = torch.tensor([[2.0, 3.0, 5.0], [2.5, 4.0, 5.5]])
+    sigma = torch.full_like(t, 0.3)
+    bounded = RaySamplingConfig(near=2.0, far=6.0, last_delta=None)
+    assert torch.equal(bounded.last_interval(t), torch.tensor([1.0, 0.5]))
+    out = composite(torch.zeros(2, 3, 3), sigma, t, torch.ones(3), last_delta=bounded.last_interval(t))
+    expected = 1 - torch.exp(-0.3 * (6.0 - t[:, 0]))
+    torch.testing.assert_close(out["opacity"], expected)
+    torch.testing.assert_close(out["rgb"], (1 - expected)[:, None].expand(2, 3))
+    assert RaySamplingConfig().last_interval(t) == LAST_DELTA
+    paper = composite(None, sigma, t, last_delta=RaySamplingConfig().last_interval(t))
+    torch.testing.assert_close(paper["opacity"], torch.ones(2))
+
+
+def test_render_rays_honours_the_last_interval():
+    from nerf_lab.rendering import RaySamplingConfig, render_rays
+
+    class Constant(torch.nn.Module):
+        def forward(self, points, directions):
+            return torch.zeros(*points.shape[:-1], 3), torch.full(points.shape[:-1], 0.1)
+
+        def density(self, points):
+            return torch.full(points.shape[:-1], 0.1)
+
+    origins, directions = torch.zeros(4, 3), torch.tensor([[0.0, 0.0, 1.0]]).expand(4, 3)
+    far = render_rays(Constant(), None, origins, directions, RaySamplingConfig(8, 0, 2.0, 6.0, None), torch.ones(3), perturb=False)
+    torch.testing.assert_close(far["opacity"], torch.full((4,), 1 - math.exp(-0.1 * 3.75)))  # first sample at 2.25
+    paper = render_rays(Constant(), None, origins, directions, RaySamplingConfig(8, 0, 2.0, 6.0), torch.ones(3), perturb=False)
+    torch.testing.assert_close(paper["opacity"], torch.ones(4))

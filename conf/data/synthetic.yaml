@@ -12,7 +12,7 @@ batch_mode: rays
 patch_size: 32
 n_patches: 1
 # NeRF's precrop: the first precrop_steps ray batches come from the central precrop_frac of each view
-precrop_steps: 0
+precrop_steps: 500
 precrop_frac: 0.5
 val_views: null
 test_views: null

@@ -14,5 +14,5 @@ coarse_field: ${model.field}   # the coarse pass uses the same architecture
 n_coarse: 64
 n_fine: 128
 lr: 5.0e-4
-last_interval: infinite
+last_interval: infinite   # the paper's 1e10 last interval; far: it ends at data.far
 micro_batch: 128

@@ -29,5 +29,8 @@ coarse_field:
 n_coarse: 32
 n_fine: 32
 lr: 5.0e-3
-last_interval: infinite
+# The last interval ends at far (the background lies beyond it): a softplus density is never exactly 0, so
+# with the paper's 1e10 last interval every ray is opaque, the background is painted by the colour head
+# and opacity and depth maps say nothing (README: Start-up). Precrop (conf/data) is what prevents the collapse.
+last_interval: far
 micro_batch: 256

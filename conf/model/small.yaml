@@ -14,5 +14,5 @@ coarse_field: ${model.field}   # the coarse pass uses the same architecture
 n_coarse: 32
 n_fine: 32
 lr: 2.0e-3
-last_interval: infinite
+last_interval: infinite   # the paper's 1e10 last interval; far: it ends at data.far
 micro_batch: 256

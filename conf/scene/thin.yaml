@@ -2,7 +2,7 @@
 # percent of each view on a white background, like the NeRF synthetic mic or ficus. The scene on which
 # a preset that only ever saw the default scene falls into the empty-scene collapse (README: Start-up).
 name: thin
-description: a small dark sphere on a thin stand, white background; ~5% of the pixels are the object
+description: a small dark sphere on a thin stand, white background; ~4% of the pixels are the object
 seed: 0
 effects: [lambert]
 ambient: 0.3

@@ -166,7 +166,9 @@ class NeRFDataModule(pl.LightningDataModule):
         self.patch_size, self.n_patches = patch_size, n_patches
         self.val_views, self.test_views = val_views, test_views
         if precrop_steps < 0 or not 0 < precrop_frac <= 1:
-            raise ValueError(f"need data.precrop_steps >= 0 and 0 < data.precrop_frac <= 1, got {precrop_steps}, {precrop_frac}")
+            from nerf_lab.errors import UserInputError
+
+            raise UserInputError(f"need data.precrop_steps >= 0 and 0 < data.precrop_frac <= 1, got {precrop_steps}, {precrop_frac}")
         self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
         self.splits: dict[str, ViewSet] = {}
 
