@@ -8,6 +8,7 @@ defaults:
   - scheduler: exponential
   - trainer: default
   - callbacks: default
+  - distill: none
   - logger: csv
   - paths: default
   - hydra: default

@@ -49,7 +49,7 @@ class CostMeter(pl.Callback):
             torch.cuda.synchronize()
         self.step_seconds += time.perf_counter() - self._step_start
         self.steps += 1
-        self.rays += int(batch["rgb"].shape[0])
+        self.rays += int(batch["origins"].shape[0])
 
     def on_validation_epoch_start(self, trainer, pl_module) -> None:
         if trainer.state.fn != "fit":

@@ -14,34 +14,12 @@ import sys
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 
 from nerf_lab.cameras import focal_from_fov, rays_from_pose
 from nerf_lab.cli import exit_on_user_error
 from nerf_lab.data.blender import read_transforms
 from nerf_lab.errors import UserInputError
-
-
-def load_system(run_dir: str | Path, checkpoint: str | None = None):
-    """Rebuild a run's NeRFSystem from ``<run>/.hydra/config.yaml`` and load its weights (CPU, eval mode).
-
-    Returns (system, config)."""
-    import hydra
-
-    run_dir = Path(run_dir)
-    recipe = run_dir / ".hydra" / "config.yaml"
-    if not recipe.is_file():
-        raise UserInputError(f"{run_dir} is not a run dir: no .hydra/config.yaml")
-    ckpt = Path(checkpoint) if checkpoint else run_dir / "checkpoints" / "last.ckpt"
-    if not ckpt.is_file():
-        raise UserInputError(f"{run_dir}: no checkpoint at {ckpt}")
-    cfg = OmegaConf.load(recipe)
-    cfg.paths.output_dir = str(run_dir)
-    cfg.system.output_dir = None
-    system = hydra.utils.instantiate(cfg.system)
-    state = torch.load(ckpt, map_location="cpu", weights_only=True)["state_dict"]
-    system.load_state_dict(state, strict=False)
-    return system.eval(), cfg
+from nerf_lab.runs import load_system
 
 
 def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int | None = None,
@@ -72,7 +50,7 @@ def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m nerf_lab.render", description=__doc__.split("\n\n")[0])
-    parser.add_argument("run", help="a run dir written by train.py (holds .hydra/ and checkpoints/)")
+    parser.add_argument("run", help="a run dir written by train.py (holds .hydra/ and checkpoints/), or a .ckpt inside one")
     parser.add_argument("poses", help="a Blender-format transforms json (poses only is fine)")
     parser.add_argument("--out", help="output dir (default: <run>/novel_views/<poses file stem>)")
     parser.add_argument("--checkpoint", help="checkpoint file (default: <run>/checkpoints/last.ckpt)")
@@ -80,11 +58,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=int, help="image height (default: the json's 'h', else square)")
     args = parser.parse_args(argv)
     with exit_on_user_error():
-        system, cfg = load_system(args.run, args.checkpoint)
+        system, cfg, ckpt = load_system(args.run, args.checkpoint)
+        run_dir = Path(cfg.paths.output_dir)
         meta = read_transforms(args.poses)
-        width = args.width or meta.get("w") or _training_width(args.run)
+        width = args.width or meta.get("w") or _training_width(run_dir)
         height = args.height or meta.get("h") or width
-        out = args.out or Path(args.run) / "novel_views" / Path(args.poses).stem
+        out = args.out or run_dir / "novel_views" / Path(args.poses).stem
         with torch.no_grad():
             written = render_poses(system, args.poses, out, int(width), int(height))
     print(f"wrote {len(written)} views ({width}x{height}, rgb + depth) to {out}")

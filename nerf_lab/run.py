@@ -15,6 +15,7 @@ import lightning.pytorch as pl
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from nerf_lab.callbacks import CollapseGuard
+from nerf_lab.distill import Distillation
 
 log = logging.getLogger(__name__)
 
@@ -100,12 +101,25 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     if cfg.get("allocator") is not None:
         hydra.utils.call(cfg.allocator)
     datamodule = hydra.utils.instantiate(cfg.data)
+    datamodule.prepare_data()
+    datamodule.setup("fit")
+    with open_dict(cfg):  # what identifies the training data, for a later run to compare (a student's teacher)
+        cfg.data_fingerprint = datamodule.fingerprint
+    if recipe.is_file():
+        OmegaConf.save(cfg, recipe)
     system, trainer, callbacks, restarts = fit_with_restarts(cfg, datamodule, recipe)
     trainer.test(system, datamodule=datamodule, verbose=False)
     cost = next((c for c in callbacks if hasattr(c, "summary") and hasattr(c, "fit_seconds")), None)
     cost_summary = cost.summary(system) if cost else {}
     cost_summary["restarts_wall_s"] = round(sum(a["train_wall_s"] for a in restarts), 3)
+    distillation = next((c for c in callbacks if isinstance(c, Distillation)), None)
+    if distillation is not None:
+        summary = distillation.summary()
+        cost_summary.update({k: summary[k] for k in ("teacher_render_s", "teacher_rays_rendered", "cache_hit")})
     metrics = collect_metrics(system, datamodule, cfg, cost_summary)
+    metrics["data_fingerprint"] = datamodule.fingerprint
+    if distillation is not None:
+        metrics["distill"] = summary
     guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
     final = guard.summary() if guard else {"collapse_detected": False, "enabled": False}
     # collapse_detected: in any attempt; final_collapsed: the attempt whose weights were tested
@@ -126,10 +140,14 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path):
     out = Path(cfg.paths.output_dir)
     attempts: list[dict[str, Any]] = []
     ckpt_path = cfg.get("ckpt_path")
+    distillation = None
     while True:
         pl.seed_everything(cfg.seed, workers=True, verbose=False)
         system = hydra.utils.instantiate(cfg.system)
         callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
+        if cfg.get("distill"):  # the teacher loads once, even across restarts
+            distillation = distillation or hydra.utils.instantiate(cfg.distill)
+            callbacks.append(distillation)
         loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
         trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
         trainer.collapse_restarts = len(attempts)  # read by the guard: may it restart again?

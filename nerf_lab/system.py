@@ -105,6 +105,8 @@ class NeRFSystem(pl.LightningModule):
         # metric networks live in a plain dict, never as submodules: their weights stay out of checkpoints
         self._metric_nets: dict[str, nn.Module | None] = {}
         self.metric_notes: dict[str, dict] = {}
+        # set by nerf_lab.distill.Distillation: the loss terms then come from it (and the teacher's targets)
+        self.distill_objective = None
 
     def configure_model(self) -> None:
         """With ``compile_fields``, ``torch.compile`` each field in place (parameter names and checkpoints
@@ -141,16 +143,20 @@ class NeRFSystem(pl.LightningModule):
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
         optimizer = self.optimizers()
         optimizer.zero_grad(set_to_none=True)
-        n_rays = batch["rgb"].shape[0]
+        n_rays = batch["origins"].shape[0]
         step_rows = self._micro_batch_rows(batch)
         logged: dict[str, Tensor] = {}
-        fine_mse = torch.zeros((), device=self.device)
+        fine_sse, gt_values = torch.zeros((), device=self.device), 0
         for start in range(0, n_rays, step_rows):
             rows = slice(start, min(start + step_rows, n_rays))
             share = (rows.stop - rows.start) / n_rays
             out = render_rays(self.coarse_field, self.fine_field, batch["origins"][rows], batch["directions"][rows],
                               self.sampling, self.background, perturb=True, coarse_rgb=True)
-            terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"))
+            if self.distill_objective is not None:
+                terms = self.distill_objective.terms(self.loss, out, batch, rows, self.loss_weights,
+                                                     self.sampling.far - self.sampling.near)
+            else:
+                terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"))
             total = sum(terms.values())
             if not bool(torch.isfinite(total)):
                 raise FloatingPointError(f"non-finite training loss at step {self.global_step}: "
@@ -158,7 +164,9 @@ class NeRFSystem(pl.LightningModule):
             self.manual_backward(total * share)
             for name, value in terms.items():
                 logged[name] = logged.get(name, 0.0) + value.detach() * share
-            fine_mse = fine_mse + share * torch.mean((out["rgb"].detach().float() - batch["rgb"][rows]) ** 2)
+            gt = batch["rgb"][rows]  # rows past n_gt (a distillation's novel rays) have no ground truth
+            fine_sse = fine_sse + torch.sum((out["rgb"][: gt.shape[0]].detach().float() - gt) ** 2)
+            gt_values += gt.numel()
         optimizer.step()
         scheduler = self.lr_schedulers()
         if scheduler is not None:
@@ -166,7 +174,8 @@ class NeRFSystem(pl.LightningModule):
         for name, value in logged.items():
             self.log(f"train/loss/{name}", value)
         self.log("train/loss", sum(logged.values()), prog_bar=True)
-        self.log("train/psnr", -10.0 * torch.log10(fine_mse.clamp_min(1e-10)), prog_bar=True)
+        if gt_values:
+            self.log("train/psnr", -10.0 * torch.log10((fine_sse / gt_values).clamp_min(1e-10)), prog_bar=True)
 
     # ---------------------------------------------------------------- rendering
     def render_views(self, origins: Tensor, directions: Tensor) -> dict[str, Tensor]:

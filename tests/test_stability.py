@@ -548,7 +548,8 @@ def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cac
     from nerf_lab.run import train
     from nerf_lab.system import NeRFSystem
 
-    overrides = ["trainer.max_steps=500", "trainer.val_check_interval=1000", "system.turntable_frames=0",
+    # precrop cut to 100 steps: with the default 500 the whole test would train on the image centre only
+    overrides = ["trainer.max_steps=500", "data.precrop_steps=100", "trainer.val_check_interval=1000", "system.turntable_frames=0",
                  "system.lpips_nets=[]", "data.test_views=5", "trainer.log_every_n_steps=1", "seed=0"]
     configure_model = NeRFSystem.configure_model
     runs = {"32-true": ("32-true", None), "32-true ulp 1": ("32-true", 1), "32-true ulp 2": ("32-true", 2),

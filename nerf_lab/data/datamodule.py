@@ -22,47 +22,91 @@ def view_rays(views: ViewSet) -> tuple[Tensor, Tensor]:
 
 
 class RayBatches(Dataset):
-    """Indexed by a *list* of ray indices (use with a BatchSampler): returns those rays as one batch."""
+    """Indexed by a *list* of ray indices (use with a BatchSampler): returns those rays as one batch.
 
-    def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor) -> None:
+    ``extras``: more per-ray targets (e.g. a teacher's ``teacher_rgb``), each (n_rays, ...) or image-shaped.
+    ``novel``: rays without ground truth (``origins``, ``directions`` and the same extras): a share
+    ``novel_fraction`` of each batch is drawn from them (torch's global generator) and put after the
+    training rays; the batch's ``n_gt`` says how many rows have ``rgb``."""
+
+    def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor, extras: dict[str, Tensor] | None = None,
+                 novel: dict[str, Tensor] | None = None, novel_fraction: float = 0.0) -> None:
         self.origins, self.directions, self.rgb = origins.reshape(-1, 3), directions.reshape(-1, 3), rgb.reshape(-1, 3)
+        n = self.rgb.shape[0]
+        self.extras = {k: v.reshape(n, -1).squeeze(-1) for k, v in (extras or {}).items()}
+        self.novel = None
+        if novel is not None and novel_fraction > 0:
+            m = novel["origins"].reshape(-1, 3).shape[0]
+            self.novel = {k: novel[k].reshape(m, -1).squeeze(-1) for k in ("origins", "directions", *self.extras)}
+        self.novel_fraction = novel_fraction
 
     def __len__(self) -> int:
         return self.rgb.shape[0]
 
     def __getitem__(self, index: list[int]) -> dict[str, Tensor]:
         idx = torch.as_tensor(index)
-        return {"origins": self.origins[idx], "directions": self.directions[idx], "rgb": self.rgb[idx]}
+        if self.novel is None:
+            batch = {"origins": self.origins[idx], "directions": self.directions[idx], "rgb": self.rgb[idx]}
+            return {**batch, **{k: v[idx] for k, v in self.extras.items()}}
+        n_novel = int(round(len(index) * self.novel_fraction))
+        idx = idx[: len(index) - n_novel]
+        pick = torch.randint(self.novel["origins"].shape[0], (n_novel,))
+        batch = {"origins": torch.cat([self.origins[idx], self.novel["origins"][pick]]),
+                 "directions": torch.cat([self.directions[idx], self.novel["directions"][pick]]),
+                 "rgb": self.rgb[idx], "n_gt": idx.numel()}
+        return {**batch, **{k: torch.cat([v[idx], self.novel[k][pick]]) for k, v in self.extras.items()}}
 
 
 class PatchBatches(Dataset):
     """``n_patches`` random P×P pixel patches from random training views per item, for losses that need
     image structure (SSIM), drawn from torch's global generator (seeded by the run's seed). Returned rays
-    are laid out (n_patches * P * P) in row-major patch order."""
+    are laid out (n_patches * P * P) in row-major patch order.
+
+    ``extras`` (image-shaped, (n, H, W, ...)) are cut at the same pixels. With ``novel`` views (``origins``,
+    ``directions`` and the extras, (m, H, W, ...)), each patch comes from a novel view with probability
+    ``novel_fraction``; those patches follow the training ones and ``n_gt`` counts the rows with ``rgb``."""
 
     def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor, patch_size: int, n_patches: int,
-                 n_batches: int) -> None:
+                 n_batches: int, extras: dict[str, Tensor] | None = None, novel: dict[str, Tensor] | None = None,
+                 novel_fraction: float = 0.0) -> None:
         n, height, width, _ = rgb.shape
         if patch_size > min(height, width):
             raise ValueError(f"patch_size {patch_size} exceeds the image size {height}x{width}")
         self.origins, self.directions, self.rgb = origins, directions, rgb
         self.patch_size, self.n_patches, self.n_batches = patch_size, n_patches, n_batches
+        self.extras = dict(extras or {})
+        self.novel = novel if novel is not None and novel_fraction > 0 else None
+        self.novel_fraction = novel_fraction
 
     def __len__(self) -> int:
         return self.n_batches
 
-    def __getitem__(self, k: int) -> dict[str, Tensor]:
-        n, height, width, _ = self.rgb.shape
-        view = torch.randint(n, (self.n_patches,))
-        top = torch.randint(height - self.patch_size + 1, (self.n_patches,))
-        left = torch.randint(width - self.patch_size + 1, (self.n_patches,))
+    def _cut(self, images: dict[str, Tensor], n_views: int, count: int) -> dict[str, Tensor]:
+        _, height, width = images["origins"].shape[:3]
+        view = torch.randint(n_views, (count,))
+        top = torch.randint(height - self.patch_size + 1, (count,))
+        left = torch.randint(width - self.patch_size + 1, (count,))
         offs = torch.arange(self.patch_size)
         rows = (top[:, None] + offs)[:, :, None].expand(-1, -1, self.patch_size)
         cols = (left[:, None] + offs)[:, None, :].expand(-1, self.patch_size, -1)
         v = view[:, None, None].expand_as(rows)
-        pick = lambda x: x[v, rows, cols].reshape(-1, x.shape[-1])  # noqa: E731
-        return {"origins": pick(self.origins), "directions": pick(self.directions), "rgb": pick(self.rgb),
-                "patch_size": self.patch_size}
+        n = count * self.patch_size**2
+        return {k: x[v, rows, cols].reshape(n, *x.shape[3:]) for k, x in images.items()}
+
+    def __getitem__(self, k: int) -> dict[str, Tensor]:
+        n_novel = 0
+        if self.novel is not None:
+            n_novel = int((torch.rand(self.n_patches) < self.novel_fraction).sum())
+        train = self._cut({"origins": self.origins, "directions": self.directions, "rgb": self.rgb, **self.extras},
+                          self.rgb.shape[0], self.n_patches - n_novel)
+        batch = {**train, "patch_size": self.patch_size}
+        if self.novel is None:
+            return batch
+        keys = ("origins", "directions", *self.extras)
+        novel = self._cut({key: self.novel[key] for key in keys}, self.novel["origins"].shape[0], n_novel)
+        batch.update({key: torch.cat([train[key], novel[key]]) for key in keys})
+        batch["n_gt"] = train["rgb"].shape[0]
+        return batch
 
 
 class ImageViews(Dataset):
@@ -171,6 +215,11 @@ class NeRFDataModule(pl.LightningDataModule):
             raise UserInputError(f"need data.precrop_steps >= 0 and 0 < data.precrop_frac <= 1, got {precrop_steps}, {precrop_frac}")
         self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
         self.splits: dict[str, ViewSet] = {}
+        self.fingerprint: dict | None = None
+        # a distillation teacher's targets (nerf_lab.distill): image-shaped, served beside the ground truth
+        self.teacher_targets: dict[str, Tensor] = {}
+        self.novel_views: dict[str, Tensor] | None = None
+        self.novel_fraction = 0.0
 
     @property
     def scene_dir(self) -> Path:
@@ -195,6 +244,28 @@ class NeRFDataModule(pl.LightningDataModule):
             self.splits[split] = views
         train = self.splits["train"]
         self.train_origins, self.train_directions = view_rays(train)
+        from nerf_lab.data.fingerprint import data_fingerprint
+
+        scene_hash = None
+        if self.scene is not None:
+            from nerf_lab.data.scenes import load_scene_spec
+            from nerf_lab.data.simulator import scene_hash as spec_hash
+
+            scene_hash = spec_hash(load_scene_spec(self.scene))
+        self.fingerprint = data_fingerprint(train, scene_hash)
+
+    def set_teacher_targets(self, train: dict[str, Tensor], novel: dict[str, Tensor] | None = None,
+                            novel_fraction: float = 0.0) -> None:
+        """Serve a teacher's renders beside the ground truth: ``train`` holds ``rgb`` (n, H, W, 3), ``depth``
+        and ``opacity`` (n, H, W) at the training views' pixels; ``novel`` the same plus ``origins`` and
+        ``directions`` (m, H, W, 3) of views without ground truth, a share ``novel_fraction`` of each batch.
+        Batch keys: ``teacher_rgb``, ``teacher_depth``, ``teacher_opacity`` (and ``n_gt``)."""
+        self.teacher_targets = {f"teacher_{k}": v for k, v in train.items() if k in ("rgb", "depth", "opacity")}
+        self.novel_views = None
+        if novel is not None and novel_fraction > 0:
+            self.novel_views = {"origins": novel["origins"], "directions": novel["directions"],
+                                **{f"teacher_{k}": novel[k] for k in ("rgb", "depth", "opacity")}}
+        self.novel_fraction = float(novel_fraction) if self.novel_views is not None else 0.0
 
     @property
     def train_views(self) -> ViewSet:
@@ -206,9 +277,11 @@ class NeRFDataModule(pl.LightningDataModule):
             n_rays = images.shape[0] * images.shape[1] * images.shape[2]
             per_batch = self.n_patches * self.patch_size**2
             dataset = PatchBatches(self.train_origins, self.train_directions, images, self.patch_size,
-                                   self.n_patches, max(1, n_rays // per_batch))
+                                   self.n_patches, max(1, n_rays // per_batch), self.teacher_targets,
+                                   self.novel_views, self.novel_fraction)
             return DataLoader(dataset, batch_size=None, shuffle=False, collate_fn=_unbatched)
-        dataset = RayBatches(self.train_origins, self.train_directions, images)
+        dataset = RayBatches(self.train_origins, self.train_directions, images, self.teacher_targets,
+                             self.novel_views, self.novel_fraction)
         n, height, width, _ = images.shape
         precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
         trainer = getattr(self, "trainer", None)
