@@ -181,7 +181,9 @@ def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str
     for key in keys:
         values = [r[key] for r in records if r.get(key) is not None]
         means[key] = sum(values) / len(values) if values else None
-    quality = {"test": means, "per_view": records, "test_views": len(records)}
+    recent = list(getattr(system, "recent_train_mse", []) or [])
+    quality = {"test": means, "per_view": records, "test_views": len(records),
+               "train_mse": sum(recent) / len(recent) if recent else None}  # the last 50 steps' mean
     quality["metric_sources"] = dict(getattr(system, "metric_notes", {}) or {})
     return {"status": "ok", "quality": quality, "cost": cost,
             "image_size": [datamodule.splits["test"].height, datamodule.splits["test"].width],

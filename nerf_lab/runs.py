@@ -8,6 +8,7 @@ and ``checkpoints/last.ckpt``.
 from __future__ import annotations
 
 import hashlib
+import os
 from pathlib import Path
 
 import torch
@@ -20,7 +21,7 @@ def resolve_checkpoint(path: str | Path, checkpoint: str | Path | None = None) -
     """``path`` is a run dir or a ``.ckpt`` file inside one (``<run>/checkpoints/x.ckpt``); ``checkpoint``
     overrides the file. Returns (run dir, checkpoint file); a missing one is a :class:`UserInputError`
     naming the path."""
-    path = Path(path)
+    path = Path(os.path.normpath(path))
     if path.suffix == ".ckpt":
         if not path.is_file():
             raise UserInputError(f"{path}: no such checkpoint")
@@ -93,3 +94,4 @@ def load_system(path: str | Path, checkpoint: str | Path | None = None):
         raise UserInputError(f"{ckpt}: not a readable Lightning checkpoint ({type(err).__name__}: {err})") from None
     load_state_strictly(system, state, ckpt)
     return system.eval(), cfg, ckpt
+

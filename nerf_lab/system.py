@@ -107,6 +107,7 @@ class NeRFSystem(pl.LightningModule):
         self.metric_notes: dict[str, dict] = {}
         # set by nerf_lab.distill.Distillation: the loss terms then come from it (and the teacher's targets)
         self.distill_objective = None
+        self.recent_train_mse: list[float] = []  # fine-pass MSE against the ground truth, the last 50 steps
 
     def configure_model(self) -> None:
         """With ``compile_fields``, ``torch.compile`` each field in place (parameter names and checkpoints
@@ -175,6 +176,7 @@ class NeRFSystem(pl.LightningModule):
             self.log(f"train/loss/{name}", value)
         self.log("train/loss", sum(logged.values()), prog_bar=True)
         if gt_values:
+            self.recent_train_mse = [*self.recent_train_mse[-49:], float(fine_sse) / gt_values]
             self.log("train/psnr", -10.0 * torch.log10((fine_sse / gt_values).clamp_min(1e-10)), prog_bar=True)
 
     # ---------------------------------------------------------------- rendering

@@ -189,3 +189,31 @@ def test_bad_distill_values_are_named():
         Distillation(teacher=None, objective=DistillObjective())
     with pytest.raises(UserInputError, match="distill.novel_fraction"):
         Distillation(teacher="x", objective=DistillObjective(), novel_fraction=1.0)
+
+
+def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_path, scene_cache):
+    """``python train.py -m experiment=distillation``, shrunk: every job ends ok, the distilled students read
+    their teachers' dirs, and the time-matched students train for as long as their distilled runs took."""
+    import json
+
+    from test_train import ROOT, run_cli
+
+    sweep = tmp_path / "grid"
+    done = run_cli(["train.py", "-m", "experiment=distillation", "grid.N=4", "grid.N10=8", "grid.teacher_n_coarse=8",
+                    "grid.teacher_n_fine=8", "model.n_coarse=8", "model.n_fine=8", "data.resolution=24",
+                    "data.test_views=1", "data.val_views=1", "system.lpips_nets=[]", "system.turntable_frames=0",
+                    f"hydra.sweep.dir={sweep}"], ROOT, scene_cache)
+    assert done.returncode == 0, done.stderr[-3000:]
+    jobs = ["teacher_N", "teacher_10N", "student_N", "student_10N", "distilled_N", "distilled_10N",
+            "student_time_N", "student_time_10N"]
+    metrics = {job: json.loads((sweep / job / "metrics.json").read_text()) for job in jobs}
+    assert {job: m["status"] for job, m in metrics.items()} == dict.fromkeys(jobs, "ok")
+    assert metrics["teacher_10N"]["cost"]["steps"] == 8 and metrics["student_N"]["cost"]["steps"] == 4
+    assert metrics["teacher_N"]["config"]["system"]["fine_field"]["width"] == 256
+    assert metrics["student_N"]["config"]["system"]["fine_field"]["width"] == 128
+    for t in ("N", "10N"):
+        assert Path(metrics[f"distilled_{t}"]["distill"]["teacher"]) == sweep / f"teacher_{t}"
+        seconds = max(1, round(metrics[f"distilled_{t}"]["cost"]["train_wall_s"]))
+        h, m, s = (int(x) for x in metrics[f"student_time_{t}"]["config"]["trainer"]["max_time"].split(":")[1:])
+        assert h * 3600 + m * 60 + s == seconds
+        assert metrics[f"student_time_{t}"]["quality"]["train_mse"] is not None

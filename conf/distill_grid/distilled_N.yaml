@@ -1,0 +1,9 @@
+# @package _global_
+# The 2x128 student distilled from the N-step teacher (the sweep's teacher_N run dir), N steps.
+defaults:
+  - override /model: small
+  - override /distill: teacher
+distill:
+  teacher: ${hydra:runtime.output_dir}/../teacher_N
+trainer:
+  max_steps: ${grid.N}

@@ -1,0 +1,16 @@
+# @package _global_
+# The seed report's Tables 2-3 (distillation) at this machine's scale, on the default scene:
+#   python train.py -m experiment=distillation            # scale=paper: the seed's 10k/100k steps
+# The jobs run in this order (later ones read earlier ones' run dirs): the teacher for N and 10N steps, the
+# student alone for N and 10N, the student distilled from each teacher for N, and the student alone for the
+# wall time each distilled run took. Each job's dir is <sweep dir>/<job>/.
+defaults:
+  - /scale: cpu
+  - /distill_grid: student_N
+hydra:
+  sweep:
+    dir: multiruns/distillation/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.runtime.choices.distill_grid}
+  sweeper:
+    params:
+      distill_grid: teacher_N,teacher_10N,student_N,student_10N,distilled_N,distilled_10N,student_time_N,student_time_10N

@@ -1,0 +1,8 @@
+# @package grid
+# The seed report's step counts (10k and 100k) and the paper's sampling and batch: a GPU's work.
+N: 10000
+N10: 100000
+teacher_n_coarse: 64
+teacher_n_fine: 128
+teacher_batch: 4096
+teacher_micro_batch: 1024

@@ -1,0 +1,34 @@
+"""The project's OmegaConf resolvers, registered by train.py before Hydra composes a run."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from nerf_lab.errors import UserInputError
+
+
+def train_wall_s(run_dir: str) -> float:
+    """``${nerf_lab.train_wall_s:DIR}``: ``cost.train_wall_s`` of a finished run, for a run that trains
+    for as long as another took."""
+    metrics = Path(run_dir) / "metrics.json"
+    if not metrics.is_file():
+        raise UserInputError(f"{run_dir}: no metrics.json (has that run finished?)")
+    result = json.loads(metrics.read_text())
+    if result.get("status") != "ok":
+        raise UserInputError(f"{metrics}: that run failed ({result.get('error')})")
+    return float(result["cost"]["train_wall_s"])
+
+
+def train_wall_time(run_dir: str) -> str:
+    """``${nerf_lab.train_wall_time:DIR}``: that run's ``cost.train_wall_s`` as Lightning's ``max_time``
+    string (DD:HH:MM:SS, rounded to the second)."""
+    seconds = max(1, round(train_wall_s(run_dir)))
+    return f"{seconds // 86400:02d}:{seconds // 3600 % 24:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
+
+
+def register_resolvers() -> None:
+    OmegaConf.register_new_resolver("nerf_lab.train_wall_s", train_wall_s, replace=True)
+    OmegaConf.register_new_resolver("nerf_lab.train_wall_time", train_wall_time, replace=True)
