@@ -3,6 +3,7 @@
 defaults:
   - _self_
   - data: synthetic
+  - preprocess: none
   - model: fast
   - loss: mse
   - scheduler: exponential

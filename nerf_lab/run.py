@@ -100,9 +100,15 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         OmegaConf.save(cfg, recipe)
     if cfg.get("allocator") is not None:
         hydra.utils.call(cfg.allocator)
-    datamodule = hydra.utils.instantiate(cfg.data)
+    preprocess = hydra.utils.instantiate(cfg.preprocess) if cfg.get("preprocess") else None
+    datamodule = hydra.utils.instantiate(cfg.data, preprocess=preprocess)
     datamodule.prepare_data()
     datamodule.setup("fit")
+    if preprocess is not None and cfg.system.get("background") is not None:
+        with open_dict(cfg):  # the model composites against the background as its training pixels show it
+            import torch
+
+            cfg.system.background = preprocess.forward(torch.tensor(list(cfg.system.background))).tolist()
     with open_dict(cfg):  # what identifies the training data, for a later run to compare (a student's teacher)
         cfg.data_fingerprint = datamodule.fingerprint
     if recipe.is_file():
@@ -118,6 +124,11 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         cost_summary.update({k: summary[k] for k in ("teacher_render_s", "teacher_rays_rendered", "cache_hit")})
     metrics = collect_metrics(system, datamodule, cfg, cost_summary)
     metrics["data_fingerprint"] = datamodule.fingerprint
+    if preprocess is not None:
+        metrics["preprocess"] = {**preprocess.summary(), "background": list(cfg.system.background or []),
+                                 "clipped_fraction": {k: v for k, v in datamodule.clipped_fractions.items()
+                                                      if k != "test_pixels"},
+                                 "test_pixels_inexact_inverse": datamodule.clipped_fractions.get("test_pixels")}
     if distillation is not None:
         metrics["distill"] = summary
     guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
@@ -144,6 +155,7 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path):
     while True:
         pl.seed_everything(cfg.seed, workers=True, verbose=False)
         system = hydra.utils.instantiate(cfg.system)
+        system.preprocess = getattr(datamodule, "preprocess", None)
         callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
         if cfg.get("distill"):  # the teacher loads once, even across restarts
             distillation = distillation or hydra.utils.instantiate(cfg.distill)

@@ -107,6 +107,8 @@ class NeRFSystem(pl.LightningModule):
         self.metric_notes: dict[str, dict] = {}
         # set by nerf_lab.distill.Distillation: the loss terms then come from it (and the teacher's targets)
         self.distill_objective = None
+        # set by nerf_lab.run from conf/preprocess: renders are compared in its evaluate_in space
+        self.preprocess = None
         self.recent_train_mse: list[float] = []  # fine-pass MSE against the ground truth, the last 50 steps
 
     def configure_model(self) -> None:
@@ -185,12 +187,25 @@ class NeRFSystem(pl.LightningModule):
         return render_image(self.coarse_field, self.fine_field, origins, directions, self.sampling, self.background,
                             chunk=self.render_chunk)
 
+    def evaluation_spaces(self, rgb: Tensor, batch: Mapping[str, Tensor]) -> dict[str, tuple[Tensor, Tensor]]:
+        """(render, target) per evaluation space. Without preprocessing: ``{"original": (rgb, batch rgb)}``;
+        with it, also ``enhanced`` (the render as it is against the transformed images), and ``original``
+        takes the render back through the inverse transform (clipped to [0, 1]) against the untouched
+        images. The first entry is the run's ``preprocess.evaluate_in``."""
+        if self.preprocess is None:
+            return {"original": (rgb, batch["rgb"])}
+        spaces = {"original": (self.preprocess.inverse(rgb.float()).clamp(0.0, 1.0), batch["rgb"]),
+                  "enhanced": (rgb, batch["rgb_enhanced"])}
+        first = self.preprocess.evaluate_in
+        return {first: spaces[first], **{k: v for k, v in spaces.items() if k != first}}
+
     def validation_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
         out = self.render_views(batch["origins"], batch["directions"])
-        self.log("val/psnr", metrics.psnr(out["rgb"], batch["rgb"]), prog_bar=True, batch_size=1)
+        pred, target = next(iter(self.evaluation_spaces(out["rgb"], batch).values()))
+        self.log("val/psnr", metrics.psnr(pred, target), prog_bar=True, batch_size=1)
         if batch_idx == 0 and self.output_dir is not None and not self.trainer.sanity_checking:
             save_png(self.output_dir / "renders" / "val" / f"step{self.global_step:06d}.png",
-                     torch.cat([out["rgb"], batch["rgb"]], dim=1))
+                     torch.cat([pred, target], dim=1))
 
     def on_test_epoch_start(self) -> None:
         self.test_records, self.render_seconds, self._test_renders = [], [], []
@@ -214,13 +229,21 @@ class NeRFSystem(pl.LightningModule):
         start = time.perf_counter()
         out = self.render_views(batch["origins"], batch["directions"])
         self.render_seconds.append(time.perf_counter() - start)
-        record = {"view": int(batch["index"]), "psnr": float(metrics.psnr(out["rgb"], batch["rgb"])),
-                  "ssim": float(metrics.ssim(out["rgb"], batch["rgb"]))}
-        record.update(self.extra_test_metrics(out, batch))
+        spaces = self.evaluation_spaces(out["rgb"], batch)
+        record: dict = {"view": int(batch["index"])}
+        for k, (space, (pred, target)) in enumerate(spaces.items()):
+            scores = {"psnr": float(metrics.psnr(pred, target)), "ssim": float(metrics.ssim(pred, target)),
+                      **self.extra_test_metrics({**out, "rgb": pred}, {**batch, "rgb": target}, depth=k == 0)}
+            if k == 0:
+                record.update(scores)  # the run's evaluation space
+            if len(spaces) > 1:
+                record.update({f"{name}_{space}": value for name, value in scores.items()
+                               if not name.startswith("depth")})
         self.test_records.append(record)
-        self._test_renders.append({k: v.cpu() for k, v in out.items()})
+        pred = next(iter(spaces.values()))[0]
+        self._test_renders.append({**{k: v.cpu() for k, v in out.items()}, "rgb": pred.cpu()})
 
-    def extra_test_metrics(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> dict:
+    def extra_test_metrics(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor], depth: bool = True) -> dict:
         """LPIPS per backbone (None when its weights are unavailable) and, where the scene ships exact depth,
         depth error over pixels whose true and predicted opacity both exceed 0.5."""
         record: dict = {}
@@ -230,7 +253,7 @@ class NeRFSystem(pl.LightningModule):
             model = self._metric_nets.get(net)
             with torch.autocast(device_type=self.device.type, enabled=False):
                 record[f"lpips_{net}"] = None if model is None else float(model(pred, target)[0])
-        if "depth" in batch:
+        if depth and "depth" in batch:
             record.update(metrics.depth_errors(out["depth"], batch["depth"], out["opacity"], batch["alpha"]))
         return record
 

@@ -110,10 +110,11 @@ class PatchBatches(Dataset):
 
 
 class ImageViews(Dataset):
-    """One whole view per item: rays (H, W, 3) and, when the split has images, rgb/alpha/depth."""
+    """One whole view per item: rays (H, W, 3) and, when the split has images, rgb/alpha/depth (and
+    ``rgb_enhanced``, the images through a preprocessing transform, when given)."""
 
-    def __init__(self, views: ViewSet) -> None:
-        self.views = views
+    def __init__(self, views: ViewSet, enhanced: Tensor | None = None) -> None:
+        self.views, self.enhanced = views, enhanced
         self.origins, self.directions = view_rays(views)
 
     def __len__(self) -> int:
@@ -123,6 +124,8 @@ class ImageViews(Dataset):
         item = {"origins": self.origins[i], "directions": self.directions[i], "index": i}
         if self.views.images is not None:
             item["rgb"], item["alpha"] = self.views.images[i], self.views.alphas[i]
+        if self.enhanced is not None:
+            item["rgb_enhanced"] = self.enhanced[i]
         if self.views.depths is not None:
             item["depth"] = self.views.depths[i]
         return item
@@ -197,6 +200,7 @@ class NeRFDataModule(pl.LightningDataModule):
         test_views: int | None = None,
         precrop_steps: int = 0,
         precrop_frac: float = 0.5,
+        preprocess=None,
     ) -> None:
         super().__init__()
         if (root is None) == (scene is None):
@@ -216,6 +220,11 @@ class NeRFDataModule(pl.LightningDataModule):
         self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
         self.splits: dict[str, ViewSet] = {}
         self.fingerprint: dict | None = None
+        # a preprocessing transform (nerf_lab.data.contrast): training images go through it; val/test keep
+        # their originals beside the transformed ones (self.enhanced)
+        self.preprocess = preprocess or None
+        self.enhanced: dict[str, Tensor] = {}
+        self.clipped_fractions: dict[str, float] = {}
         # a distillation teacher's targets (nerf_lab.distill): image-shaped, served beside the ground truth
         self.teacher_targets: dict[str, Tensor] = {}
         self.novel_views: dict[str, Tensor] | None = None
@@ -252,7 +261,39 @@ class NeRFDataModule(pl.LightningDataModule):
             from nerf_lab.data.simulator import scene_hash as spec_hash
 
             scene_hash = spec_hash(load_scene_spec(self.scene))
-        self.fingerprint = data_fingerprint(train, scene_hash)
+        self.fingerprint = data_fingerprint(train, scene_hash)  # of the data as it is, before any preprocessing
+        if self.preprocess is not None:
+            self.apply_preprocess()
+
+    def apply_preprocess(self) -> None:
+        """Send the training images through ``preprocess`` (after blending onto the background), keep the
+        val/test originals and their transformed copies, and count the clipped values per split."""
+        import dataclasses
+        import logging
+
+        from nerf_lab.errors import UserInputError
+
+        transform = self.preprocess
+        for split, views in self.splits.items():
+            if views.images is None:
+                continue
+            clipped = transform.clipped(views.images)
+            self.clipped_fractions[split] = int(clipped.sum()) / clipped.numel()  # exact: a count over a count
+            if split == "test":  # pixels whose inverse cannot be exact: any channel clipped
+                pixels = clipped.any(dim=-1)
+                self.clipped_fractions["test_pixels"] = int(pixels.sum()) / pixels.numel()
+            if split == "train" and bool(clipped.all()):
+                raise UserInputError(f"preprocess.gain={transform.gain}, preprocess.bias={transform.bias} "
+                                     f"(bias_scale {transform.bias_scale}) clips every pixel of the training images")
+            if split == "train" and self.clipped_fractions[split] > transform.warn_clipped:
+                logging.getLogger(__name__).warning(
+                    "preprocess clips %.1f%% of the training images' values (above preprocess.warn_clipped=%g): "
+                    "clipping destroys what the model could learn", 100 * self.clipped_fractions[split],
+                    transform.warn_clipped)
+            if split == "train":
+                self.splits[split] = dataclasses.replace(views, images=transform.forward(views.images))
+            else:
+                self.enhanced[split] = transform.forward(views.images)
 
     def set_teacher_targets(self, train: dict[str, Tensor], novel: dict[str, Tensor] | None = None,
                             novel_fraction: float = 0.0) -> None:
@@ -290,7 +331,8 @@ class NeRFDataModule(pl.LightningDataModule):
         return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
 
     def _image_loader(self, split: str) -> DataLoader:
-        return DataLoader(ImageViews(self.splits[split]), batch_size=None, collate_fn=_unbatched)
+        return DataLoader(ImageViews(self.splits[split], self.enhanced.get(split)), batch_size=None,
+                          collate_fn=_unbatched)
 
     def val_dataloader(self) -> DataLoader:
         return self._image_loader("val")
