@@ -7,6 +7,7 @@ import logging
 import resource
 import sys
 import time
+from pathlib import Path
 
 import lightning.pytorch as pl
 import torch
@@ -15,9 +16,26 @@ log = logging.getLogger(__name__)
 
 
 def peak_rss_bytes() -> int:
-    """Peak resident set size of this process so far (bytes)."""
+    """Peak resident set size of this process (bytes): since the last :func:`reset_peak_rss` where Linux
+    allows it (``VmHWM``), else since the process started."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return int(peak if sys.platform == "darwin" else peak * 1024)
+
+
+def reset_peak_rss() -> bool:
+    """Start the peak-RSS count afresh (Linux: ``5`` to ``/proc/self/clear_refs``), so that each run of a
+    multirun sweep, which shares one process, reports its own peak. Returns whether it could."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
 
 
 class CostMeter(pl.Callback):

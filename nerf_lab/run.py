@@ -93,6 +93,9 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
 
 def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """Fit and test one run. Returns (metrics written to metrics.json, the objects built)."""
+    from nerf_lab.callbacks import reset_peak_rss
+
+    reset_peak_rss()  # this run's own peak, also in a multirun that shares the process
     with open_dict(cfg):
         cfg = derive_settings(cfg)
     recipe = Path(cfg.paths.output_dir) / ".hydra" / "config.yaml"

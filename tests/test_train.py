@@ -190,3 +190,16 @@ def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, sce
     assert len(json.loads((tmp_path / "plot.json").read_text())["curves"]) == 2
     done = run_cli(["-m", "nerf_lab.report", str(tmp_path / "nowhere")], ROOT, scene_cache)
     assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_peak_rss_restarts_per_run():
+    """Runs of a multirun share one process: each starts the peak-RSS count afresh (Linux)."""
+    from nerf_lab.callbacks import peak_rss_bytes, reset_peak_rss
+
+    block = torch.ones(50_000_000)  # 200 MB, touched
+    block += 1
+    high = peak_rss_bytes()
+    del block
+    if not reset_peak_rss():
+        pytest.skip("this kernel does not reset the peak RSS")
+    assert peak_rss_bytes() < high - 150 * 2**20

@@ -13,4 +13,4 @@ hydra:
     subdir: ${hydra.runtime.choices.distill_grid}
   sweeper:
     params:
-      distill_grid: teacher_N,teacher_10N,student_N,student_10N,distilled_N,distilled_10N,student_time_N,student_time_10N
+      distill_grid: teacher_N,teacher_10N,student_N,student_10N,distilled_N,distilled_10N,distilled_10N_no_novel,student_time_N,student_time_10N
