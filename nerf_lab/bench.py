@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
-import platform
 import statistics
 import time
 from dataclasses import asdict, dataclass, field
@@ -271,7 +270,9 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
     from tqdm import tqdm
 
     threads = torch.get_num_threads()
-    machine = {"cpu": platform.processor() or platform.machine(), "torch": torch.__version__, "threads": threads,
+    from nerf_lab.machine import cpu_model
+
+    machine = {"cpu": cpu_model(), "torch": torch.__version__, "threads": threads,
                "allocator": "keep_freed_memory" if allocator else "glibc default", "device": device,
                "linear_relu": "fused (oneDNN)" if fused and fused_kernel_available() and device == "cpu" else "unfused",
                "gpu": torch.cuda.get_device_name(device) if device.startswith("cuda") else None}

@@ -103,6 +103,9 @@ class CostMeter(pl.Callback):
         }
         if pl_module is not None and hasattr(pl_module, "parameter_count"):
             out["parameters"] = pl_module.parameter_count()
+        from nerf_lab.machine import machine_info
+
+        out["machine"] = machine_info(pl_module.device if pl_module is not None else None)
         return out
 
 

@@ -203,3 +203,15 @@ def test_peak_rss_restarts_per_run():
     if not reset_peak_rss():
         pytest.skip("this kernel does not reset the peak RSS")
     assert peak_rss_bytes() < high - 150 * 2**20
+
+
+def test_every_run_records_the_machine(tiny_cfg):
+    import os
+
+    tiny_cfg.trainer.fast_dev_run = True
+    tiny_cfg.system.lpips_nets = []
+    metrics, _ = train(tiny_cfg)
+    machine = metrics["cost"]["machine"]
+    assert machine["torch"] == torch.__version__ and machine["device"] == "cpu"
+    assert machine["threads"] == torch.get_num_threads() and 1 <= machine["cores"] <= (os.cpu_count() or 1)
+    assert machine["cpu"] and isinstance(machine["cpu"], str)

@@ -7,6 +7,8 @@
 defaults:
   - /scale: cpu
   - /distill_grid: student_N
+data:
+  precrop_steps: 100   # the default scene is not mostly background, and N-step runs should see whole views
 hydra:
   sweep:
     dir: multiruns/distillation/${now:%Y-%m-%d_%H-%M-%S}
