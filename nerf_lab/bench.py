@@ -39,7 +39,7 @@ from pathlib import Path
 
 import torch
 
-from nerf_lab.callbacks import peak_rss_bytes
+from nerf_lab.callbacks import peak_rss_bytes, reset_peak_rss
 from nerf_lab.fused import fused_kernel_available
 
 
@@ -180,30 +180,10 @@ def matmul_share_of_step(step) -> float:
     return sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS) / total if total else float("nan")
 
 
-def _reset_peak_rss() -> bool:
-    """Reset the kernel's peak-RSS mark (Linux ``clear_refs`` 5), so a later phase reports its own peak."""
-    try:
-        Path("/proc/self/clear_refs").write_text("5")
-        return True
-    except OSError:
-        return False
-
-
-def _current_peak_rss_bytes() -> int:
-    """Peak RSS since the last reset (``VmHWM``), else since the process started."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    return peak_rss_bytes()
-
-
 def _peak_memory_mb(device: str) -> float:
     if device.startswith("cuda"):
         return torch.cuda.max_memory_allocated(device) / 2**20
-    return _current_peak_rss_bytes() / 2**20
+    return peak_rss_bytes() / 2**20
 
 
 def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: bool = False,
@@ -232,7 +212,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     render_fn = lambda o, d: render_image(coarse, fine, o, d, sampling, background, chunk=case.render_chunk)  # noqa: E731
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats(device)
-    separate = device.startswith("cuda") or _reset_peak_rss()
+    separate = device.startswith("cuda") or reset_peak_rss()
     with _autocast(device, precision):
         render = _median_time(lambda: render_fn(origins, dirs), max(1, steps // 2), device=device)
         result = {"train_rays_per_s": case.batch / seconds, "train_step_s": seconds, "warmup_s": warmup_s,

@@ -28,6 +28,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
+from nerf_lab.runs import read_metrics
+
 PRESETS: dict[str, list[str]] = {
     "fast": ["model=fast"],
     "small": ["model=small"],
@@ -58,7 +60,7 @@ def run_job(name: str, overrides: list[str], out: Path, threads: int, steps: int
         print(f"{name}: exit {code} after {time.perf_counter() - t0:.0f} s", flush=True)
         if not metrics_path.is_file():
             return {"name": name, "status": f"failed (exit {code}, see {run_dir / 'stdout.log'})"}
-    metrics = json.loads(metrics_path.read_text())
+    metrics = read_metrics(run_dir)
     guard, cost = metrics.get("collapse_guard", {}), metrics.get("cost", {})
     return {"name": name, "status": metrics.get("status"), "max_steps": steps, "psnr": metrics["quality"]["test"].get("psnr"),
             "ssim": metrics["quality"]["test"].get("ssim"), "collapse_detected": guard.get("collapse_detected"),

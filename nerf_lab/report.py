@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import csv
-import json
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from nerf_lab.errors import UserInputError
+from nerf_lab.runs import read_metrics
 
 
 @dataclass
@@ -53,9 +53,8 @@ def read_curve(run_dir: Path, label: str | None = None) -> Curve:
     if not points:
         raise UserInputError(f"{log}: no validation rows with val/psnr and time/train_step_s")
     test_psnr = test_minutes = steps = None
-    metrics = run_dir / "metrics.json"
-    if metrics.is_file():
-        result = json.loads(metrics.read_text())
+    result = read_metrics(run_dir)
+    if result is not None:
         if result.get("status") == "ok":
             test_psnr = result["quality"]["test"].get("psnr")
             test_minutes = result["cost"]["train_step_s"] / 60.0
@@ -123,7 +122,7 @@ def metrics_table(paths: list[Path]) -> str:
     lines = ["| run | " + " | ".join(c[0] for c in TABLE_COLUMNS) + " |",
              "|---|" + "---:|" * len(TABLE_COLUMNS)]
     for run in run_dirs(paths):
-        result = json.loads((run / "metrics.json").read_text())
+        result = read_metrics(run)
         if result.get("status") != "ok":
             lines.append(f"| {run.name} | failed: {result.get('error', '?')[:80]} |" + " |" * (len(TABLE_COLUMNS) - 1))
             continue

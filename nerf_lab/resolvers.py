@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -13,12 +12,13 @@ from nerf_lab.errors import UserInputError
 def train_wall_s(run_dir: str) -> float:
     """``${nerf_lab.train_wall_s:DIR}``: ``cost.train_wall_s`` of a finished run, for a run that trains
     for as long as another took."""
-    metrics = Path(run_dir) / "metrics.json"
-    if not metrics.is_file():
+    from nerf_lab.runs import read_metrics
+
+    result = read_metrics(run_dir)
+    if result is None:
         raise UserInputError(f"{run_dir}: no metrics.json (has that run finished?)")
-    result = json.loads(metrics.read_text())
     if result.get("status") != "ok":
-        raise UserInputError(f"{metrics}: that run failed ({result.get('error')})")
+        raise UserInputError(f"{Path(run_dir) / 'metrics.json'}: that run failed ({result.get('error')})")
     return float(result["cost"]["train_wall_s"])
 
 

@@ -95,3 +95,16 @@ def load_system(path: str | Path, checkpoint: str | Path | None = None):
     load_state_strictly(system, state, ckpt)
     return system.eval(), cfg, ckpt
 
+
+
+def read_metrics(run_dir: str | Path) -> dict | None:
+    """A run's metrics.json (``status`` ``ok`` or ``failed``), or None when the run has not written one."""
+    import json
+
+    path = Path(run_dir) / "metrics.json"
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as err:
+        raise UserInputError(f"{path}: not valid JSON ({err})") from None

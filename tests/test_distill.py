@@ -222,3 +222,15 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
         h, m, s = (int(x) for x in metrics[f"student_time_{t}"]["config"]["trainer"]["max_time"].split(":")[1:])
         assert h * 3600 + m * 60 + s == seconds
         assert metrics[f"student_time_{t}"]["quality"]["train_mse"] is not None
+
+
+@pytest.mark.parametrize("teacher_setting", [["model=default", "model.n_coarse=8", "model.n_fine=8"],
+                                             ["loss=huber"],
+                                             ["loss=ssim", "data.batch_mode=patches", "data.patch_size=12"]])
+def test_any_teacher_architecture_and_loss_works(teacher_setting, tmp_path, scene_cache):
+    teacher = tmp_path / "teacher"
+    train_run([*teacher_setting, "trainer.max_steps=2"], teacher, scene_cache)
+    run = train_run(student(teacher, "trainer.max_steps=2"), tmp_path / "student", scene_cache)
+    assert run["metrics"]["status"] == "ok" and run["metrics"]["distill"]["teacher_rays_rendered"] > 0
+    expected_width = 256 if "model=default" in teacher_setting else 128
+    assert run["metrics"]["distill"]["teacher_model"]["width"] == expected_width
