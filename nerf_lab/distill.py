@@ -112,11 +112,15 @@ class Teacher:
                 else [round(float(c), 6) for c in self.system.background]}
 
     @torch.no_grad()
-    def render(self, origins: Tensor, directions: Tensor, chunk: int = 4096) -> dict[str, Tensor]:
-        """Deterministic renders of rays (..., 3) → ``rgb`` (..., 3), ``depth`` (...), ``opacity`` (...)."""
+    def render(self, origins: Tensor, directions: Tensor, chunk: int = 4096,
+               skip_empty_below: float = 0.0) -> dict[str, Tensor]:
+        """Deterministic renders of rays (..., 3) → ``rgb`` (..., 3), ``depth`` (...), ``opacity`` (...).
+        ``skip_empty_below`` > 0: rays whose coarse opacity is at most that skip the fine pass
+        (:func:`nerf_lab.rendering.render_image`); 0 renders every ray exactly as the teacher's own test pass."""
         self.system.eval()
         out = render_image(self.system.coarse_field, self.system.fine_field, origins, directions,
-                           self.system.sampling, self.system.background, chunk=chunk)
+                           self.system.sampling, self.system.background, chunk=chunk,
+                           skip_empty_below=skip_empty_below)
         self.rays_rendered += origins.reshape(-1, 3).shape[0]
         return out
 
@@ -198,7 +202,7 @@ class Distillation(pl.Callback):
     def __init__(self, teacher: str | None, objective: DistillObjective, novel_views: int = 20,
                  novel_fraction: float = 0.25, novel_jitter_share: float = 0.5, novel_jitter_deg: float = 5.0,
                  novel_seed: int = 0, allow_other_scene: bool = False, cache_dir: str = ".cache/teacher_targets",
-                 render_chunk: int = 4096) -> None:
+                 render_chunk: int = 4096, skip_empty_below: float = 0.0) -> None:
         if not teacher:
             raise UserInputError("distill=teacher needs distill.teacher=<a teacher run dir or its .ckpt>")
         if not isinstance(novel_views, int) or novel_views < 0:
@@ -209,6 +213,9 @@ class Distillation(pl.Callback):
         self.novel_views, self.novel_fraction = novel_views, float(novel_fraction)
         self.novel_jitter_share, self.novel_jitter_deg, self.novel_seed = novel_jitter_share, novel_jitter_deg, novel_seed
         self.allow_other_scene, self.cache_dir, self.render_chunk = allow_other_scene, Path(cache_dir), render_chunk
+        if not 0 <= skip_empty_below < 1:
+            raise UserInputError(f"distill.skip_empty_below must be in [0, 1), got {skip_empty_below!r}")
+        self.skip_empty_below = float(skip_empty_below)
         self.teacher: Teacher | None = None
         self.render_seconds, self.cache_hit, self.cache_file = 0.0, None, None
         self.target_rays = 0
@@ -269,13 +276,14 @@ class Distillation(pl.Callback):
         t0 = time.perf_counter()
         with context():
             rendered = teacher.render(datamodule.train_origins.to(device), datamodule.train_directions.to(device),
-                                      self.render_chunk)
+                                      self.render_chunk, self.skip_empty_below)
             targets: dict[str, Any] = {"train": {k: rendered[k].float().cpu() for k in TARGETS}}
             if len(poses):
                 pairs = [rays_from_pose(p, train.height, train.width, train.focal) for p in poses]
                 origins = torch.stack([o for o, _ in pairs])
                 directions = torch.stack([d for _, d in pairs])
-                novel = teacher.render(origins.to(device), directions.to(device), self.render_chunk)
+                novel = teacher.render(origins.to(device), directions.to(device), self.render_chunk,
+                                       self.skip_empty_below)
                 targets["novel"] = {"poses": poses, "origins": origins, "directions": directions,
                                     **{k: novel[k].float().cpu() for k in TARGETS}}
         self.render_seconds = time.perf_counter() - t0
@@ -287,7 +295,8 @@ class Distillation(pl.Callback):
         fingerprint = getattr(datamodule, "fingerprint", {}) or {}
         what = {"teacher": teacher.digest, "poses": fingerprint.get("poses"), "size": [train.height, train.width],
                 "focal": round(float(train.focal), 6), "novel": hashlib.sha256(poses.numpy().tobytes()).hexdigest(),
-                "sampling": teacher.sampling_key(), "precision": str(precision), "version": 1}
+                "sampling": teacher.sampling_key(), "precision": str(precision), "skip_empty_below": self.skip_empty_below,
+                "version": 1}
         return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:24]
 
     @staticmethod
@@ -308,6 +317,7 @@ class Distillation(pl.Callback):
                 "teacher_render_s": round(self.render_seconds, 3),
                 "teacher_rays_rendered": teacher.rays_rendered if teacher else 0,
                 "target_rays": self.target_rays, "novel_views": self.novel_views,
+                "skip_empty_below": self.skip_empty_below,
                 "novel_fraction": self.novel_fraction}
 
 

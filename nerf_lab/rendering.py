@@ -149,11 +149,18 @@ def render_image(
     sampling: RaySamplingConfig,
     background: Tensor | None,
     chunk: int = 1024,
+    skip_empty_below: float = 0.0,
 ) -> dict[str, Tensor]:
     """Render many rays (a whole image) in chunks of ``chunk`` rays, in bounded memory, deterministically.
 
     Args:
         origins, directions: (..., 3), e.g. (H, W, 3).
+        skip_empty_below: when > 0 (and there is a fine field), a ray whose coarse opacity is at most this
+            skips the fine pass: it shows the background through its coarse opacity, with the coarse depth
+            and opacity. Exact where the fine field is empty wherever the coarse one is; the colour is off
+            by at most ``skip_empty_below`` otherwise (plus what the fine field alone sees). A lean render
+            of the empty rays: their coarse pass costs ``n_coarse`` samples instead of the fine pass's
+            ``n_coarse + n_fine``.
 
     Returns:
         ``rgb`` (..., 3), ``depth`` (...), ``opacity`` (...).
@@ -162,10 +169,11 @@ def render_image(
     flat_o, flat_d = origins.reshape(-1, 3), directions.reshape(-1, 3)
     parts: dict[str, list[Tensor]] = {"rgb": [], "depth": [], "opacity": []}
     for start in range(0, flat_o.shape[0], chunk):
-        res = render_rays(
-            coarse_field, fine_field, flat_o[start : start + chunk], flat_d[start : start + chunk],
-            sampling, background, perturb=False, coarse_rgb=False,
-        )
+        o, d = flat_o[start : start + chunk], flat_d[start : start + chunk]
+        if skip_empty_below > 0 and fine_field is not None and sampling.n_fine > 0:
+            res = _render_skipping_empty(coarse_field, fine_field, o, d, sampling, background, skip_empty_below)
+        else:
+            res = render_rays(coarse_field, fine_field, o, d, sampling, background, perturb=False, coarse_rgb=False)
         for key in parts:
             parts[key].append(res[key].float())
     return {
@@ -173,3 +181,22 @@ def render_image(
         "depth": torch.cat(parts["depth"]).reshape(shape),
         "opacity": torch.cat(parts["opacity"]).reshape(shape),
     }
+
+
+def _render_skipping_empty(coarse_field, fine_field, origins: Tensor, directions: Tensor, sampling: RaySamplingConfig,
+                           background: Tensor | None, threshold: float) -> dict[str, Tensor]:
+    """``render_rays`` for the rays whose coarse opacity exceeds ``threshold``; the rest keep their coarse
+    opacity and depth and show the background through it. (n, 3) rays → ``rgb`` (n, 3), ``depth``, ``opacity`` (n,)."""
+    t = stratified_samples(origins.shape[0], sampling.n_coarse, sampling.near, sampling.far, False, origins.device)
+    sigma = coarse_field.density(origins[:, None, :] + directions[:, None, :] * t[..., None])
+    coarse = composite(None, sigma, t, None, sampling.last_interval(t))
+    opacity, depth = coarse["opacity"].float(), coarse["depth"].float()
+    bg = torch.zeros(3, device=origins.device) if background is None else background.to(origins.device).float()
+    rgb = (1.0 - opacity)[:, None] * bg
+    busy = (opacity > threshold).nonzero().squeeze(-1)
+    if busy.numel():
+        full = render_rays(coarse_field, fine_field, origins[busy], directions[busy], sampling, background,
+                           perturb=False, coarse_rgb=False)
+        rgb, depth, opacity = rgb.clone(), depth.clone(), opacity.clone()
+        rgb[busy], depth[busy], opacity[busy] = full["rgb"].float(), full["depth"].float(), full["opacity"].float()
+    return {"rgb": rgb, "depth": depth, "opacity": opacity}

@@ -63,3 +63,35 @@ def test_render_rays_honours_the_last_interval():
     torch.testing.assert_close(far["opacity"], torch.full((4,), 1 - math.exp(-0.1 * 3.75)))  # first sample at 2.25
     paper = render_rays(Constant(), None, origins, directions, RaySamplingConfig(8, 0, 2.0, 6.0), torch.ones(3), perturb=False)
     torch.testing.assert_close(paper["opacity"], torch.ones(4))
+
+
+class _SphereField(torch.nn.Module):
+    """Density 50 inside a unit sphere at the origin, 0 outside; colour from the position."""
+
+    def density(self, positions):
+        return 50.0 * (positions.norm(dim=-1) < 1.0).float()
+
+    def forward(self, positions, directions):
+        return torch.sigmoid(positions), self.density(positions)
+
+
+def test_skipping_empty_rays_is_exact_where_the_field_is_empty():
+    from nerf_lab.cameras import rays_from_pose, spherical_pose
+    from nerf_lab.rendering import RaySamplingConfig, render_image
+
+    origins, directions = rays_from_pose(spherical_pose(0.3, 0.4, 4.0), 24, 24, 30.0)
+    sampling = RaySamplingConfig(n_coarse=32, n_fine=32, near=2.0, far=6.0, last_delta=None)
+    field, background = _SphereField(), torch.tensor([1.0, 1.0, 1.0])
+    full = render_image(field, field, origins, directions, sampling, background, chunk=100)
+    lean = render_image(field, field, origins, directions, sampling, background, chunk=100, skip_empty_below=1e-3)
+    hit = full["opacity"] > 0.5
+    assert 0.1 < float(hit.float().mean()) < 0.9  # both kinds of rays are there
+    for key in ("rgb", "depth", "opacity"):
+        torch.testing.assert_close(lean[key], full[key])  # busy rays take the full pass; empty ones are empty
+    # a coarse field that sees nothing where the fine one sees the sphere: those rays show the background
+    class _Blind(_SphereField):
+        def density(self, positions):
+            return torch.zeros(positions.shape[:-1])
+
+    blind = render_image(_Blind(), field, origins, directions, sampling, background, chunk=100, skip_empty_below=1e-3)
+    assert torch.equal(blind["rgb"], torch.ones_like(blind["rgb"])) and torch.equal(blind["opacity"], torch.zeros(24, 24))
