@@ -215,3 +215,25 @@ def test_every_run_records_the_machine(tiny_cfg):
     assert machine["torch"] == torch.__version__ and machine["device"] == "cpu"
     assert machine["threads"] == torch.get_num_threads() and 1 <= machine["cores"] <= (os.cpu_count() or 1)
     assert machine["cpu"] and isinstance(machine["cpu"], str)
+
+
+def test_the_lr_decay_follows_a_time_budget():
+    from nerf_lab.system import exponential_decay, max_time_seconds
+
+    assert max_time_seconds("00:00:10:00") == 600 and max_time_seconds({"minutes": 2}) == 120
+    assert max_time_seconds(None) is None
+    now = [0.0]
+    params = [torch.nn.Parameter(torch.zeros(1))]
+    optimizer = torch.optim.SGD(params, lr=1.0)
+    scheduler = exponential_decay(optimizer, 0.1, total_steps=1000, time_budget="00:00:01:40", clock=lambda: now[0])
+    now[0] = 50.0  # half the 100 s budget gone after 10 of 1000 steps: the clock leads
+    for _ in range(10):
+        optimizer.step()
+        scheduler.step()
+    assert optimizer.param_groups[0]["lr"] == pytest.approx(0.1 ** 0.5)
+    now[0] = 500.0  # past the budget: fully decayed, and no further
+    optimizer.step()
+    scheduler.step()
+    assert optimizer.param_groups[0]["lr"] == pytest.approx(0.1)
+    steps_only = exponential_decay(torch.optim.SGD(params, lr=1.0), 0.1, total_steps=1000, clock=lambda: 1e9)
+    assert steps_only.get_last_lr()[0] == pytest.approx(1.0)  # no budget: the clock is ignored
