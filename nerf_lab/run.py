@@ -19,8 +19,9 @@ from nerf_lab.distill import Distillation
 
 log = logging.getLogger(__name__)
 
-CONFIG_GROUPS = ("data", "model", "loss", "scheduler", "trainer", "callbacks", "logger", "paths", "hydra",
-                 "experiment", "debug")
+CONFIG_GROUPS = ("data", "preprocess", "model", "loss", "scheduler", "trainer", "callbacks", "distill", "logger",
+                 "paths", "hydra", "experiment", "debug", "scale", "seeds", "distill_grid", "contrast_case",
+                 "abc_setting", "budget_setting")
 
 
 def write_json(path: str | Path, payload: dict) -> None:

@@ -116,11 +116,17 @@ class NeRFSystem(pl.LightningModule):
         turntable_frames: int = 40,
         lpips_nets: tuple[str, ...] = ("alex", "vgg"),
         lpips_weights: Mapping[str, str | None] | None = None,
+        scheduler_interval: str = "step",
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
         self.coarse_field, self.fine_field, self.loss = coarse_field, fine_field, loss
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
+        if scheduler_interval not in ("step", "epoch"):
+            from nerf_lab.errors import UserInputError
+
+            raise UserInputError(f"system.scheduler_interval must be 'step' or 'epoch', got {scheduler_interval!r}")
+        self.scheduler_interval = scheduler_interval  # the lr scheduler steps after every step, or every epoch
         self.sampling = RaySamplingConfig(n_coarse=n_coarse, n_fine=n_fine if fine_field is not None else 0,
                                           near=float(near), far=float(far), last_delta=last_delta(last_interval))
         self.register_buffer("background", None if background is None else torch.tensor(background, dtype=torch.float32),
@@ -156,7 +162,8 @@ class NeRFSystem(pl.LightningModule):
         optimizer = self.optimizer_factory(params)
         if self.scheduler_factory is None:
             return optimizer
-        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer), "interval": "step"}}
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer),
+                                                         "interval": self.scheduler_interval}}
 
     def loss_terms(self, out: Mapping[str, Tensor], target: Tensor, patch_size: int | None) -> dict[str, Tensor]:
         """Named loss terms scaled by their coefficients: ``rgb_coarse``, ``rgb_fine``."""
@@ -203,7 +210,7 @@ class NeRFSystem(pl.LightningModule):
             gt_values += gt.numel()
         optimizer.step()
         scheduler = self.lr_schedulers()
-        if scheduler is not None:
+        if scheduler is not None and self.scheduler_interval == "step":
             scheduler.step()
         for name, value in logged.items():
             self.log(f"train/loss/{name}", value)
@@ -211,6 +218,11 @@ class NeRFSystem(pl.LightningModule):
         if gt_values:
             self.recent_train_mse = [*self.recent_train_mse[-49:], float(fine_sse) / gt_values]
             self.log("train/psnr", -10.0 * torch.log10((fine_sse / gt_values).clamp_min(1e-10)), prog_bar=True)
+
+    def on_train_epoch_end(self) -> None:
+        scheduler = self.lr_schedulers()
+        if scheduler is not None and self.scheduler_interval == "epoch":
+            scheduler.step()
 
     # ---------------------------------------------------------------- rendering
     def render_views(self, origins: Tensor, directions: Tensor) -> dict[str, Tensor]:
@@ -271,8 +283,8 @@ class NeRFSystem(pl.LightningModule):
                 record.update({f"{name}_{space}": value for name, value in scores.items()
                                if not name.startswith("depth")})
         self.test_records.append(record)
-        pred = next(iter(spaces.values()))[0]
-        self._test_renders.append({**{k: v.cpu() for k, v in out.items()}, "rgb": pred.cpu()})
+        pred, target = next(iter(spaces.values()))
+        self._test_renders.append({**{k: v.cpu() for k, v in out.items()}, "rgb": pred.cpu(), "gt": target.cpu()})
 
     def extra_test_metrics(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor], depth: bool = True) -> dict:
         """LPIPS per backbone (None when its weights are unavailable) and, where the scene ships exact depth,
@@ -298,6 +310,7 @@ class NeRFSystem(pl.LightningModule):
             save_png(renders / f"{stem}_rgb.png", out["rgb"])
             save_depth_png(renders / f"{stem}_depth.png", out["depth"], out["opacity"], depth_range)
             save_png(renders / f"{stem}_opacity.png", out["opacity"])
+            save_png(renders / f"{stem}_gt.png", out["gt"])  # the image it was scored against, for reports
         self.depth_range = depth_range
         self._test_renders = []
         datamodule = getattr(self.trainer, "datamodule", None)

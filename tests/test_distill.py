@@ -212,10 +212,11 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
     assert metrics["teacher_N"]["config"]["system"]["fine_field"]["width"] == 256
     assert metrics["student_N"]["config"]["system"]["fine_field"]["width"] == 128
     assert metrics["distilled_10N_no_novel"]["distill"]["target_rays"] < metrics["distilled_10N"]["distill"]["target_rays"]
-    from nerf_lab.report import metrics_table
+    from nerf_lab.report import build_table, collect_runs
 
-    table = metrics_table([sweep])
-    assert len(table.splitlines()) == 2 + len(jobs) and "| distilled_10N_no_novel | 4 |" in table
+    table = build_table("distillation", collect_runs([sweep]))
+    assert table.settings == jobs and not table.failed
+    assert table.cell("cost.teacher_render_s", "distilled_N").values == [metrics["distilled_N"]["cost"]["teacher_render_s"]]
     for t in ("N", "10N"):
         assert Path(metrics[f"distilled_{t}"]["distill"]["teacher"]) == sweep / f"teacher_{t}"
         seconds = max(1, round(metrics[f"distilled_{t}"]["cost"]["train_wall_s"]))

@@ -169,7 +169,7 @@ def test_a_failing_sweep_job_is_recorded_and_the_sweep_goes_on(tmp_path, scene_c
 def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, scene_cache):
     from conftest import compose_train
 
-    from nerf_lab import report
+    from nerf_lab.report import curves as report
 
     cfg = compose_train([*TINY, f"paths.cache_dir={scene_cache}", "trainer.max_steps=6", "trainer.val_check_interval=2",
                          "system.lpips_nets=[]"], tmp_path / "run")
@@ -181,14 +181,14 @@ def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, sce
     assert curve.steps == 6 and curve.test_minutes >= curve.minutes[-1] - 0.001 / 60 and curve.test_psnr > 0  # json: ms
     assert curve.psnr_at(0.0) is None and curve.psnr_at(1e9) == curve.val_psnr[-1]
 
-    done = run_cli(["-m", "nerf_lab.report", str(tmp_path / "run"), str(tmp_path / "run"), "--labels", "a,b",
+    done = run_cli(["-m", "nerf_lab.report.curves", str(tmp_path / "run"), str(tmp_path / "run"), "--labels", "a,b",
                     "--out", str(tmp_path / "plot.png")], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "| a | 6 |" in done.stdout and "val PSNR at 10 min" in done.stdout
     import imageio.v3 as iio
     assert iio.imread(tmp_path / "plot.png").shape[-1] in (3, 4)
     assert len(json.loads((tmp_path / "plot.json").read_text())["curves"]) == 2
-    done = run_cli(["-m", "nerf_lab.report", str(tmp_path / "nowhere")], ROOT, scene_cache)
+    done = run_cli(["-m", "nerf_lab.report.curves", str(tmp_path / "nowhere")], ROOT, scene_cache)
     assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr
 
 

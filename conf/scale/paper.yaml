@@ -6,3 +6,6 @@ teacher_n_coarse: 64
 teacher_n_fine: 128
 teacher_batch: 4096
 teacher_micro_batch: 1024
+steps: 200000              # loss_zoo: the paper's run length
+epoch_fraction: 1.0        # settings_abc: the seed's epochs as they were
+budget: "00:01:00:00"      # budget: an hour per setting

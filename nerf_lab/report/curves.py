@@ -1,9 +1,7 @@
-"""Reports over run dirs (reads them, trains nothing): PSNR against training time, the
-time-to-accuracy picture of a set of runs; or, with ``--table``, one markdown row of quality and cost
-per run (a sweep dir stands for its job dirs).
+"""Learning curves: PSNR against training time, the time-to-accuracy picture of a set of runs (reads run
+dirs, trains nothing).
 
-    python -m nerf_lab.report RUN_DIR [RUN_DIR ...] [--labels a,b] [--out docs/psnr_vs_time.png]
-    python -m nerf_lab.report --table SWEEP_DIR
+    python -m nerf_lab.report.curves RUN_DIR [RUN_DIR ...] [--labels a,b] [--out docs/psnr_vs_time.png]
 
 Each run's ``logs/metrics.csv`` holds ``val/psnr`` beside ``time/train_step_s`` (seconds inside training
 steps when that validation ran, logged by ``CostMeter``), and its ``metrics.json`` the final test PSNR and
@@ -96,59 +94,14 @@ def markdown(curves: list[Curve], marks: tuple[float, ...] = (2.0, 5.0, 10.0)) -
     return "\n".join(lines) + "\n"
 
 
-TABLE_COLUMNS = (("steps", "cost.steps", "d"), ("test PSNR", "quality.test.psnr", ".2f"),
-                 ("SSIM", "quality.test.ssim", ".3f"), ("LPIPS alex", "quality.test.lpips_alex", ".3f"),
-                 ("train MSE", "quality.train_mse", ".5f"), ("train wall s", "cost.train_wall_s", ".0f"),
-                 ("teacher render s", "cost.teacher_render_s", ".0f"), ("peak RSS MB", "cost.peak_rss_mb", ".0f"))
-
-
-def run_dirs(paths: list[Path]) -> list[Path]:
-    """Each path that holds a metrics.json, or the sub-dirs of one (a sweep) that do, in name order."""
-    found = []
-    for path in paths:
-        if (path / "metrics.json").is_file():
-            found.append(path)
-            continue
-        jobs = sorted(p.parent for p in path.glob("*/metrics.json"))
-        if not jobs:
-            raise UserInputError(f"{path}: no metrics.json in it or in its sub-dirs")
-        found.extend(jobs)
-    return found
-
-
-def metrics_table(paths: list[Path]) -> str:
-    """Markdown: a row per run with its quality and cost (``–`` where a value is absent; a failed job
-    shows its error)."""
-    lines = ["| run | " + " | ".join(c[0] for c in TABLE_COLUMNS) + " |",
-             "|---|" + "---:|" * len(TABLE_COLUMNS)]
-    for run in run_dirs(paths):
-        result = read_metrics(run)
-        if result.get("status") != "ok":
-            lines.append(f"| {run.name} | failed: {result.get('error', '?')[:80]} |" + " |" * (len(TABLE_COLUMNS) - 1))
-            continue
-        cells = []
-        for _, key, spec in TABLE_COLUMNS:
-            value = result
-            for part in key.split("."):
-                value = value.get(part) if isinstance(value, dict) else None
-            cells.append("–" if value is None else format(value, spec))
-        lines.append(f"| {run.name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
-
-
 def main(argv: list[str] | None = None) -> int:
     from nerf_lab.cli import exit_on_user_error
 
-    parser = argparse.ArgumentParser(prog="python -m nerf_lab.report", description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(prog="python -m nerf_lab.report.curves", description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run dirs (runs/<stamp> or multiruns/<stamp>/<n>)")
     parser.add_argument("--labels", help="comma-separated legend labels, one per run (default: the dir names)")
     parser.add_argument("--out", type=Path, default=Path("psnr_vs_time.png"), help="the plot; a .json goes beside it")
-    parser.add_argument("--table", action="store_true", help="print a quality and cost table of the runs, no plot")
     args = parser.parse_args(argv)
-    if args.table:
-        with exit_on_user_error():
-            print(metrics_table(args.runs), end="")
-        return 0
     labels = args.labels.split(",") if args.labels else [None] * len(args.runs)
     if len(labels) != len(args.runs):
         parser.error(f"--labels gives {len(labels)} labels for {len(args.runs)} runs")

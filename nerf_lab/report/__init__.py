@@ -1,0 +1,100 @@
+"""The report: run dirs (or sweep dirs) in, tables, plots and an index out. It reads run dirs only and
+trains nothing.
+
+    python -m nerf_lab.report RUN_OR_SWEEP_DIR [...] [--out report/]
+    python -m nerf_lab.report RUN_OR_SWEEP_DIR [...] --table      # the tables on stdout, nothing written
+
+Writes into ``--out``: per experiment ``<experiment>.md`` and ``<experiment>.csv`` (a row per metric, a
+column per setting, cost rows beneath, mean ± std over seeds, the seed report's figures and conclusions
+beside), the plots ``psnr_vs_time.png`` (with the Pareto frontier), ``learning_curves.png``,
+``psnr_vs_render.png`` and ``renders.png``, and ``index.md``, which embeds them all with the commands that
+made the runs. Runs outside any experiment form the table ``runs``. ``nerf_lab.report.curves`` is the
+older single plot of PSNR against training-step time.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from nerf_lab.report.collect import Run, collect_runs, run_dirs
+from nerf_lab.report.curves import Curve, read_curve
+from nerf_lab.report.tables import build_table, conclusions, csv_text, markdown
+
+__all__ = ["Curve", "Run", "build_table", "collect_runs", "command_of", "main", "read_curve", "run_dirs", "write_report"]
+
+
+def by_experiment(runs: list[Run]) -> dict[str, list[Run]]:
+    groups: dict[str, list[Run]] = {}
+    for run in sorted(runs, key=lambda r: (r.order, r.seed if r.seed is not None else -1)):
+        groups.setdefault(run.experiment or "runs", []).append(run)
+    return groups
+
+
+def command_of(runs: list[Run]) -> str:
+    """The command line that made a sweep's runs: the overrides they share, and each swept key's values."""
+    shared = [o for o in runs[0].overrides if all(o in r.overrides for r in runs)]
+    swept: dict[str, list[str]] = {}
+    for run in runs:
+        for o in run.overrides:
+            if o not in shared and "=" in o:
+                key, value = o.split("=", 1)
+                if value not in swept.setdefault(key, []):
+                    swept[key].append(value)
+    multirun = len(runs) > 1 or bool(runs[0].swept)
+    parts = ["python train.py", *(["-m"] if multirun else []), *shared,
+             *[f"{k}={','.join(v)}" for k, v in swept.items()]]
+    return " ".join(parts)
+
+
+def write_report(paths: list[Path], out: Path) -> Path:
+    """The whole report of the runs under ``paths`` into ``out``. Returns the index's path."""
+    from nerf_lab.report import plots
+    from nerf_lab.visualize import write_text_atomically
+
+    runs = collect_runs(paths)
+    out.mkdir(parents=True, exist_ok=True)
+    sections = ["# nerf_lab report", "", f"{len(runs)} runs from: " + ", ".join(f"`{p}`" for p in paths), ""]
+    for experiment, group in by_experiment(runs).items():
+        table = build_table(experiment, group)
+        text = markdown(table)
+        lines = conclusions(table)
+        write_text_atomically(out / f"{experiment}.md", f"## {experiment}\n\n{text}\n" + "\n".join(lines) + "\n")
+        write_text_atomically(out / f"{experiment}.csv", csv_text(table))
+        sections += [f"## {experiment}", "", "```bash", command_of(group), "```", "", text]
+        if lines:
+            sections += ["Against the seed report:", "", *lines, ""]
+        sections += [f"([{experiment}.csv]({experiment}.csv))", ""]
+    pictures = [("Accuracy against its cost in time", plots.psnr_against(
+                    runs, "cost.train_wall_s", "training wall-clock time (minutes)", out / "psnr_vs_time.png",
+                    scale=1 / 60, frontier=True)),
+                ("Learning curves", plots.learning_curves(runs, out / "learning_curves.png")),
+                ("Accuracy against render time", plots.psnr_against(
+                    runs, "cost.render_s_per_image", "render time per test image (s)", out / "psnr_vs_render.png")),
+                ("One test view per run: render, depth, ground truth", plots.render_grid(runs, out / "renders.png"))]
+    for title, path in pictures:
+        if path is not None:
+            sections += [f"## {title}", "", f"![{title}]({path.name})", ""]
+    index = out / "index.md"
+    write_text_atomically(index, "\n".join(sections))
+    return index
+
+
+def main(argv: list[str] | None = None) -> int:
+    from nerf_lab.cli import exit_on_user_error
+
+    parser = argparse.ArgumentParser(prog="python -m nerf_lab.report", description=__doc__.split("\n\n")[0])
+    parser.add_argument("runs", nargs="+", type=Path, help="run dirs or sweep dirs (multiruns/<...>)")
+    parser.add_argument("--out", type=Path, default=Path("report"), help="the report's dir (default: report/)")
+    parser.add_argument("--table", action="store_true", help="print the tables, write nothing")
+    args = parser.parse_args(argv)
+    with exit_on_user_error():
+        if args.table:
+            for experiment, group in by_experiment(collect_runs(args.runs)).items():
+                table = build_table(experiment, group)
+                print(f"## {experiment}\n\n{markdown(table)}")
+                print("\n".join(conclusions(table)))
+            return 0
+        index = write_report(args.runs, args.out)
+    print(f"wrote {index}")
+    return 0

@@ -1,0 +1,3 @@
+from nerf_lab.report import main
+
+raise SystemExit(main())

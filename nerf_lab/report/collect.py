@@ -1,0 +1,116 @@
+"""Finding runs and what each one was: its experiment, its setting within the sweep, its seed, its status."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from omegaconf import OmegaConf
+
+from nerf_lab.errors import UserInputError
+from nerf_lab.runs import read_metrics
+
+
+@dataclass
+class Run:
+    """One run dir, read back.
+
+    ``experiment``: the ``experiment=`` it was run under (None for a plain run); ``setting``: its values of
+    the keys its sweep swept, seed excluded (``loss=huber``), or the dir name; ``order``: the setting's place
+    in the sweep's own listing; ``metrics``: metrics.json (``status`` ``ok``, ``failed`` or ``missing`` for a
+    job that never wrote one)."""
+
+    dir: Path
+    experiment: str | None
+    setting: str
+    seed: int | None
+    order: int
+    metrics: dict[str, Any]
+    overrides: list[str] = field(default_factory=list)
+    swept: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return self.metrics.get("status") == "ok"
+
+    def value(self, key: str) -> Any:
+        """A dotted key of metrics.json (``quality.test.psnr``), or None."""
+        value: Any = self.metrics
+        for part in key.split("."):
+            value = value.get(part) if isinstance(value, dict) else None
+        return value
+
+
+def run_dirs(paths: list[Path]) -> list[Path]:
+    """Each path that is a run dir (it has ``.hydra/`` or a metrics.json), or the run dirs under it (a sweep),
+    in the order of their names (numbers as numbers)."""
+    found: list[Path] = []
+    for path in paths:
+        path = Path(path)
+        if (path / "metrics.json").is_file() or (path / ".hydra" / "config.yaml").is_file():
+            found.append(path)
+            continue
+        jobs = [p for p in path.iterdir() if p.is_dir() and ((p / "metrics.json").is_file()
+                or (p / ".hydra" / "config.yaml").is_file())] if path.is_dir() else []
+        if not jobs:
+            raise UserInputError(f"{path}: not a run dir, and no run dirs in it")
+        found.extend(sorted(jobs, key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name)))
+    return found
+
+
+def read_run(run_dir: Path) -> Run:
+    metrics = read_metrics(run_dir) or {"status": "missing", "error": "no metrics.json: the job did not finish"}
+    hydra_file, overrides_file = run_dir / ".hydra" / "hydra.yaml", run_dir / ".hydra" / "overrides.yaml"
+    overrides = [str(o) for o in OmegaConf.load(overrides_file)] if overrides_file.is_file() else []
+    experiment, swept, order, params = None, [], 0, {}
+    if hydra_file.is_file():
+        hydra_cfg = OmegaConf.load(hydra_file).hydra
+        experiment = hydra_cfg.runtime.choices.get("experiment")
+        params = dict(OmegaConf.to_container(hydra_cfg.sweeper.params) or {}) if hydra_cfg.get("sweeper") and hydra_cfg.sweeper.get("params") else {}
+        swept = [k for k in (params or {}) if k != "seed"]
+        multirun = run_dir.parent / "multirun.yaml"  # the sweep's own command line: keys swept there too
+        if multirun.is_file():
+            for o in OmegaConf.load(multirun).hydra.overrides.task:
+                key, _, value = str(o).partition("=")
+                key = key.lstrip("+~")
+                if _is_sweep(value) and key != "seed" and key not in swept:
+                    swept.append(key)
+                    params[key] = value
+    values = dict(o.split("=", 1) for o in overrides if "=" in o)
+    keys = [k for k in values if k.lstrip("+~") in swept]
+    if len(keys) == 1:  # one swept key: its value names the setting (loss=huber -> huber)
+        setting = values[keys[0]]
+    else:
+        setting = ",".join(f"{k.lstrip('+~')}={values[k]}" for k in keys) if keys else run_dir.name
+    if keys and hydra_file.is_file():
+        listing = [str(v) for v in str(params[keys[0].lstrip("+~")]).split(",")]
+        order = listing.index(values[keys[0]]) if values[keys[0]] in listing else len(listing)
+    # the seed asked for (a collapse-guard restart records the seed of the final weights in the config)
+    seed = int(values["seed"]) if "seed" in values else (metrics.get("config") or {}).get("seed")
+    return Run(run_dir, experiment, setting, seed, order, metrics, overrides, swept)
+
+
+def _is_sweep(value: str) -> bool:
+    """Whether an override's value sweeps (``a,b``, ``range(...)``, ``choice(...)``): a comma outside brackets
+    and quotes, or a sweep function."""
+    if value.startswith(("range(", "choice(", "glob(", "interval(")):
+        return True
+    depth, quote = 0, None
+    for ch in value:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "'\"":
+            quote = ch
+        elif ch in "[({":
+            depth += 1
+        elif ch in "])}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            return True
+    return False
+
+
+def collect_runs(paths: list[Path]) -> list[Run]:
+    """Every run under ``paths`` (run dirs or sweep dirs)."""
+    return [read_run(d) for d in run_dirs(paths)]

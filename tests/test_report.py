@@ -1,0 +1,96 @@
+"""The report: tables from run dirs (a failed job, several seeds), checked against the metrics.json files."""
+
+from __future__ import annotations
+
+import csv
+import json
+import statistics
+from pathlib import Path
+
+import pytest
+
+from conftest import TINY
+from test_train import ROOT, run_cli
+
+QUICK = [*TINY, "system.lpips_nets=[]", "system.turntable_frames=1", "trainer.max_steps=3", "data.test_views=1"]
+
+
+@pytest.fixture(scope="module")
+def sweeps(tmp_path_factory, scene_cache) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("sweeps")
+    zoo = run_cli(["train.py", "-m", "experiment=loss_zoo", *QUICK, "loss=mse,huber", "seed=0,1",
+                   f"hydra.sweep.dir={root / 'zoo'}"], ROOT, scene_cache)
+    assert zoo.returncode == 0, zoo.stderr[-3000:]
+    bad = run_cli(["train.py", "-m", *QUICK, "model.lr=0.001,-1.0", f"hydra.sweep.dir={root / 'bad'}"], ROOT, scene_cache)
+    assert bad.returncode == 0, bad.stderr[-3000:]
+    return {"zoo": root / "zoo", "bad": root / "bad"}
+
+
+def metrics_of(sweep: Path) -> dict[str, dict]:
+    return {d.name: json.loads((d / "metrics.json").read_text()) for d in sweep.iterdir() if (d / "metrics.json").is_file()}
+
+
+def test_the_table_holds_the_runs_means_and_spreads(sweeps):
+    from nerf_lab.report import build_table, collect_runs
+    from nerf_lab.report.tables import markdown
+
+    runs = collect_runs([sweeps["zoo"]])
+    assert {(r.setting, r.seed) for r in runs} == {("mse", 0), ("mse", 1), ("huber", 0), ("huber", 1)}
+    table = build_table("loss_zoo", runs)
+    assert table.settings == ["mse", "huber"] and table.seeds == {"mse": 2, "huber": 2}
+    metrics = metrics_of(sweeps["zoo"])
+    for loss in ("mse", "huber"):
+        psnr = [metrics[f"{loss}_s{s}"]["quality"]["test"]["psnr"] for s in (0, 1)]
+        cell = table.cell("quality.test.psnr", loss)
+        assert cell.mean == pytest.approx(statistics.fmean(psnr)) and cell.std == pytest.approx(statistics.stdev(psnr))
+        steps = table.cell("cost.steps", loss)
+        assert steps.values == [3.0, 3.0]
+    text = markdown(table)
+    mean, std = table.cell("quality.test.psnr", "mse").mean, table.cell("quality.test.psnr", "mse").std
+    assert f"{mean:.2f} ± {std:.2f}" in text
+    assert "| *PSNR (dB), seed report* | 34.05 | 33.96 |" in text  # the published row beside ours
+
+
+def test_a_failed_job_is_a_column_with_its_error(sweeps):
+    from nerf_lab.report import build_table, collect_runs
+    from nerf_lab.report.tables import markdown
+
+    runs = collect_runs([sweeps["bad"]])
+    table = build_table("runs", runs)
+    assert table.settings == ["0.001", "-1.0"]
+    assert "-1.0" in table.failed and "Invalid learning rate" in table.failed["-1.0"]
+    assert "**failed: " in markdown(table) and table.cell("quality.test.psnr", "-1.0").values == []
+
+
+def test_the_report_writes_tables_plots_and_an_index(sweeps, tmp_path):
+    done = run_cli(["-m", "nerf_lab.report", str(sweeps["zoo"]), str(sweeps["bad"]), "--out", str(tmp_path / "report")],
+                   ROOT, Path("."))
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = tmp_path / "report"
+    index = (out / "index.md").read_text()
+    for name in ("loss_zoo.md", "loss_zoo.csv", "runs.md", "runs.csv", "psnr_vs_time.png", "psnr_vs_render.png",
+                 "renders.png"):
+        assert (out / name).is_file(), name
+    assert "python train.py -m experiment=loss_zoo" in index and "loss=mse,huber" in index and "seed=0,1" in index
+    assert "![Accuracy against its cost in time](psnr_vs_time.png)" in index
+    assert "- MSE gives the best PSNR: " in index
+    rows = list(csv.reader((out / "loss_zoo.csv").open()))
+    assert rows[0][:3] == ["metric", "mse mean", "mse std"]
+    psnr_row = next(r for r in rows if r[0] == "PSNR (dB)")
+    metrics = metrics_of(sweeps["zoo"])
+    assert float(psnr_row[1]) == pytest.approx(statistics.fmean(metrics[f"mse_s{s}"]["quality"]["test"]["psnr"] for s in (0, 1)))
+    import imageio.v3 as iio
+
+    assert iio.imread(out / "renders.png").shape[-1] in (3, 4)
+
+
+def test_pareto_front_keeps_the_runs_nothing_beats():
+    from nerf_lab.report.plots import pareto_front
+
+    points = [(1.0, 20.0), (2.0, 19.0), (3.0, 25.0), (4.0, 24.0), (5.0, 26.0)]
+    assert pareto_front(points) == [(1.0, 20.0), (3.0, 25.0), (5.0, 26.0)]
+
+
+def test_a_report_of_nothing_is_a_one_line_error(tmp_path):
+    done = run_cli(["-m", "nerf_lab.report", str(tmp_path)], ROOT, Path("."))
+    assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr
