@@ -18,6 +18,8 @@ defaults:
 
 task_name: train
 seed: 0
+# seeds=K in a sweep of an experiment: every setting with seeds 0 ... K-1 (the report gives mean ± std)
+seeds: 1
 # A previous run's checkpoint (e.g. runs/<stamp>/checkpoints/last.ckpt): the run resumes at its step with
 # that run's config; only value overrides (trainer.max_steps=...) given here are applied on top.
 ckpt_path: null
@@ -60,3 +62,4 @@ system:
   lpips_weights:
     alex: null
     vgg: null
+  scheduler_interval: step   # the lr scheduler steps after every step, or (epoch) after every epoch

@@ -202,7 +202,8 @@ class Distillation(pl.Callback):
     def __init__(self, teacher: str | None, objective: DistillObjective, novel_views: int = 20,
                  novel_fraction: float = 0.25, novel_jitter_share: float = 0.5, novel_jitter_deg: float = 5.0,
                  novel_seed: int = 0, allow_other_scene: bool = False, cache_dir: str = ".cache/teacher_targets",
-                 render_chunk: int = 4096, skip_empty_below: float = 0.0) -> None:
+                 render_chunk: int = 4096, skip_empty_below: float = 0.0, lean_tolerance: float = 0.005,
+                 lean_probe_rays: int = 4096) -> None:
         if not teacher:
             raise UserInputError("distill=teacher needs distill.teacher=<a teacher run dir or its .ckpt>")
         if not isinstance(novel_views, int) or novel_views < 0:
@@ -216,6 +217,8 @@ class Distillation(pl.Callback):
         if not 0 <= skip_empty_below < 1:
             raise UserInputError(f"distill.skip_empty_below must be in [0, 1), got {skip_empty_below!r}")
         self.skip_empty_below = float(skip_empty_below)
+        self.lean_tolerance, self.lean_probe_rays = float(lean_tolerance), int(lean_probe_rays)
+        self.lean_check: dict[str, Any] | None = None
         self.teacher: Teacher | None = None
         self.render_seconds, self.cache_hit, self.cache_file = 0.0, None, None
         self.target_rays = 0
@@ -275,20 +278,43 @@ class Distillation(pl.Callback):
         context = getattr(trainer.precision_plugin, "forward_context", nullcontext)
         t0 = time.perf_counter()
         with context():
+            skip = self.check_lean_pass(teacher, datamodule.train_origins.reshape(-1, 3).to(device),
+                                        datamodule.train_directions.reshape(-1, 3).to(device))
             rendered = teacher.render(datamodule.train_origins.to(device), datamodule.train_directions.to(device),
-                                      self.render_chunk, self.skip_empty_below)
+                                      self.render_chunk, skip)
             targets: dict[str, Any] = {"train": {k: rendered[k].float().cpu() for k in TARGETS}}
             if len(poses):
                 pairs = [rays_from_pose(p, train.height, train.width, train.focal) for p in poses]
                 origins = torch.stack([o for o, _ in pairs])
                 directions = torch.stack([d for _, d in pairs])
-                novel = teacher.render(origins.to(device), directions.to(device), self.render_chunk,
-                                       self.skip_empty_below)
+                novel = teacher.render(origins.to(device), directions.to(device), self.render_chunk, skip)
                 targets["novel"] = {"poses": poses, "origins": origins, "directions": directions,
                                     **{k: novel[k].float().cpu() for k in TARGETS}}
         self.render_seconds = time.perf_counter() - t0
         log.info("teacher rendered %d rays in %.1f s", teacher.rays_rendered, self.render_seconds)
         return targets
+
+    def check_lean_pass(self, teacher: Teacher, origins: Tensor, directions: Tensor) -> float:
+        """The ``skip_empty_below`` to render with: the lean pass is tried on ``lean_probe_rays`` random
+        training rays against the exact one, and dropped (with a warning) when their mean |rgb| difference
+        exceeds ``lean_tolerance`` — as where the teacher's coarse field is dead and sees nothing the fine
+        field sees. origins, directions: (n, 3)."""
+        self.lean_check = None
+        if self.skip_empty_below <= 0:
+            return 0.0
+        pick = torch.randperm(origins.shape[0], generator=torch.Generator().manual_seed(0))[: self.lean_probe_rays]
+        pick = pick.to(origins.device)
+        exact = teacher.render(origins[pick], directions[pick], self.render_chunk, 0.0)
+        lean = teacher.render(origins[pick], directions[pick], self.render_chunk, self.skip_empty_below)
+        error = float((exact["rgb"].float() - lean["rgb"].float()).abs().mean())
+        used = error <= self.lean_tolerance
+        self.lean_check = {"probe_rays": int(pick.numel()), "mean_abs_rgb_error": error, "used": used}
+        if not used:
+            log.warning("the lean teacher pass (distill.skip_empty_below=%g) is off: on %d probe rays its colours "
+                        "differ from the exact pass by %.4f on average (> distill.lean_tolerance=%g), as where the "
+                        "teacher's coarse field misses what its fine field sees", self.skip_empty_below,
+                        pick.numel(), error, self.lean_tolerance)
+        return self.skip_empty_below if used else 0.0
 
     def cache_key(self, teacher: Teacher, datamodule, poses: Tensor, precision) -> str:
         train = datamodule.train_views
@@ -317,7 +343,7 @@ class Distillation(pl.Callback):
                 "teacher_render_s": round(self.render_seconds, 3),
                 "teacher_rays_rendered": teacher.rays_rendered if teacher else 0,
                 "target_rays": self.target_rays, "novel_views": self.novel_views,
-                "skip_empty_below": self.skip_empty_below,
+                "skip_empty_below": self.skip_empty_below, "lean_check": self.lean_check,
                 "novel_fraction": self.novel_fraction}
 
 

@@ -29,6 +29,14 @@ def train_wall_time(run_dir: str) -> str:
     return f"{seconds // 86400:02d}:{seconds // 3600 % 24:02d}:{seconds // 60 % 60:02d}:{seconds % 60:02d}"
 
 
+def seed_list(count) -> str:
+    """``${nerf_lab.seed_list:K}``: the sweep values ``0,1,...,K-1`` for ``seed`` (``seeds=K``)."""
+    if isinstance(count, bool) or not isinstance(count, int) or count < 1:
+        raise UserInputError(f"seeds must be a whole number >= 1, got {count!r}")
+    return ",".join(str(k) for k in range(count))
+
+
 def register_resolvers() -> None:
     OmegaConf.register_new_resolver("nerf_lab.train_wall_s", train_wall_s, replace=True)
     OmegaConf.register_new_resolver("nerf_lab.train_wall_time", train_wall_time, replace=True)
+    OmegaConf.register_new_resolver("nerf_lab.seed_list", seed_list, replace=True)

@@ -206,7 +206,7 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
     assert done.returncode == 0, done.stderr[-3000:]
     jobs = ["teacher_N", "teacher_10N", "student_N", "student_10N", "distilled_N", "distilled_10N", "distilled_10N_no_novel",
             "student_time_N", "student_time_10N"]
-    metrics = {job: json.loads((sweep / job / "metrics.json").read_text()) for job in jobs}
+    metrics = {job: json.loads((sweep / f"{job}_s0" / "metrics.json").read_text()) for job in jobs}
     assert {job: m["status"] for job, m in metrics.items()} == dict.fromkeys(jobs, "ok")
     assert metrics["teacher_10N"]["cost"]["steps"] == 8 and metrics["student_N"]["cost"]["steps"] == 4
     assert metrics["teacher_N"]["config"]["system"]["fine_field"]["width"] == 256
@@ -218,7 +218,7 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
     assert table.settings == jobs and not table.failed
     assert table.cell("cost.teacher_render_s", "distilled_N").values == [metrics["distilled_N"]["cost"]["teacher_render_s"]]
     for t in ("N", "10N"):
-        assert Path(metrics[f"distilled_{t}"]["distill"]["teacher"]) == sweep / f"teacher_{t}"
+        assert Path(metrics[f"distilled_{t}"]["distill"]["teacher"]) == sweep / f"teacher_{t}_s0"
         seconds = max(1, round(metrics[f"distilled_{t}"]["cost"]["train_wall_s"]))
         h, m, s = (int(x) for x in metrics[f"student_time_{t}"]["config"]["trainer"]["max_time"].split(":")[1:])
         assert h * 3600 + m * 60 + s == seconds
@@ -235,3 +235,32 @@ def test_any_teacher_architecture_and_loss_works(teacher_setting, tmp_path, scen
     assert run["metrics"]["status"] == "ok" and run["metrics"]["distill"]["teacher_rays_rendered"] > 0
     expected_width = 256 if "model=default" in teacher_setting else 128
     assert run["metrics"]["distill"]["teacher_model"]["width"] == expected_width
+
+
+def test_the_lean_teacher_pass_is_dropped_where_the_coarse_field_misses_the_scene():
+    """A teacher whose coarse field sees nothing where its fine one sees a sphere: the lean pass would teach
+    an empty scene, so the probe turns it off; with a faithful coarse field it stays on."""
+    from test_rendering import _SphereField
+
+    from nerf_lab.cameras import rays_from_pose, spherical_pose
+    from nerf_lab.rendering import RaySamplingConfig, render_image
+
+    class Blind(_SphereField):
+        def density(self, positions):
+            return torch.zeros(positions.shape[:-1])
+
+    class StubTeacher:
+        def __init__(self, coarse):
+            self.coarse, self.fine = coarse, _SphereField()
+
+        def render(self, origins, directions, chunk=4096, skip_empty_below=0.0):
+            return render_image(self.coarse, self.fine, origins, directions,
+                                RaySamplingConfig(n_coarse=16, n_fine=16, near=2.0, far=6.0, last_delta=None),
+                                torch.ones(3), chunk=chunk, skip_empty_below=skip_empty_below)
+
+    origins, directions = rays_from_pose(spherical_pose(0.3, 0.4, 4.0), 32, 32, 40.0)
+    distillation = Distillation(teacher="x", objective=DistillObjective(), skip_empty_below=1e-3, lean_probe_rays=512)
+    assert distillation.check_lean_pass(StubTeacher(Blind()), origins.reshape(-1, 3), directions.reshape(-1, 3)) == 0.0
+    assert distillation.lean_check["used"] is False and distillation.lean_check["mean_abs_rgb_error"] > 0.005
+    assert distillation.check_lean_pass(StubTeacher(_SphereField()), origins.reshape(-1, 3), directions.reshape(-1, 3)) == 1e-3
+    assert distillation.lean_check == {"probe_rays": 512, "mean_abs_rgb_error": 0.0, "used": True}

@@ -237,3 +237,17 @@ def test_the_lr_decay_follows_a_time_budget():
     assert optimizer.param_groups[0]["lr"] == pytest.approx(0.1)
     steps_only = exponential_decay(torch.optim.SGD(params, lr=1.0), 0.1, total_steps=1000, clock=lambda: 1e9)
     assert steps_only.get_last_lr()[0] == pytest.approx(1.0)  # no budget: the clock is ignored
+
+
+@pytest.mark.parametrize("experiment", sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml")
+                                               if p.stem != "distillation"))  # tests/test_distill.py sweeps that one
+def test_every_experiment_sweeps_end_to_end(experiment, tmp_path, scene_cache):
+    """``python train.py -m experiment=<name> debug=fast``, shrunk: every job of the sweep ends ok."""
+    done = run_cli(["train.py", "-m", f"experiment={experiment}", "debug=fast", "model.n_coarse=8", "model.n_fine=8",
+                    "data.batch_size=128", "data.resolution=24", "system.lpips_nets=[]", "system.turntable_frames=0",
+                    "data.test_views=1", f"hydra.sweep.dir={tmp_path / 'sweep'}"], ROOT, scene_cache)
+    assert done.returncode == 0, done.stderr[-3000:]
+    jobs = [d for d in (tmp_path / "sweep").iterdir() if d.is_dir()]
+    assert jobs
+    status = {d.name: json.loads((d / "metrics.json").read_text()).get("status") for d in jobs}
+    assert set(status.values()) == {"ok"}, status

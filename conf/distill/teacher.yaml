@@ -19,3 +19,11 @@ novel_seed: 0              # the novel poses' draw (part of the cache key)
 allow_other_scene: false   # a teacher trained on other data is an error; true: a warning
 cache_dir: ${paths.cache_dir}/teacher_targets
 render_chunk: 4096         # rays per teacher render chunk
+# A lean teacher pass: rays whose coarse opacity is at most skip_empty_below skip the fine pass and show the
+# background through their coarse opacity. It is tried first on lean_probe_rays random training rays against
+# the exact pass and dropped (with a warning) when their colours differ by more than lean_tolerance on
+# average: a teacher whose coarse field sees nothing (dead ReLU density) would otherwise teach an empty scene
+# (README: Distillation). 0: every ray exactly as the teacher's own test pass renders it.
+skip_empty_below: 1.0e-3
+lean_tolerance: 0.005
+lean_probe_rays: 4096

@@ -4,7 +4,7 @@ defaults:
   - override /model: small
   - override /distill: teacher
 distill:
-  teacher: ${hydra:runtime.output_dir}/../teacher_10N
+  teacher: ${hydra:runtime.output_dir}/../teacher_10N_s${seed}
   objective:
     teacher_novel_rgb: 0.0
 trainer:

@@ -4,6 +4,6 @@ defaults:
   - override /model: small
   - override /distill: teacher
 distill:
-  teacher: ${hydra:runtime.output_dir}/../teacher_N
+  teacher: ${hydra:runtime.output_dir}/../teacher_N_s${seed}
 trainer:
   max_steps: ${grid.N}

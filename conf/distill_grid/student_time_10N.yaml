@@ -4,4 +4,4 @@ defaults:
   - override /model: small
 trainer:
   max_steps: ${grid.N10}
-  max_time: ${nerf_lab.train_wall_time:${hydra:runtime.output_dir}/../distilled_10N}
+  max_time: ${nerf_lab.train_wall_time:${hydra:runtime.output_dir}/../distilled_10N_s${seed}}

@@ -13,4 +13,5 @@ hydra:
     subdir: ${hydra.runtime.choices.distill_grid}_s${seed}
   sweeper:
     params:
+      seed: ${nerf_lab.seed_list:${seeds}}
       distill_grid: student_N,student_10N,teacher_N,teacher_10N

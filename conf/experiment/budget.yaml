@@ -16,4 +16,5 @@ hydra:
     subdir: ${hydra.runtime.choices.budget_setting}_s${seed}
   sweeper:
     params:
+      seed: ${nerf_lab.seed_list:${seeds}}
       budget_setting: fast,small,paper_cpu

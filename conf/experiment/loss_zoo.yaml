@@ -12,4 +12,5 @@ hydra:
     subdir: ${hydra.runtime.choices.loss}_s${seed}
   sweeper:
     params:
+      seed: ${nerf_lab.seed_list:${seeds}}
       loss: mse,huber,log_cosh,ssim

@@ -24,4 +24,5 @@ hydra:
     subdir: ${hydra.runtime.choices.abc_setting}_s${seed}
   sweeper:
     params:
+      seed: ${nerf_lab.seed_list:${seeds}}
       abc_setting: A,B,C

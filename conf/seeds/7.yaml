@@ -1,3 +1,0 @@
-# @package hydra.sweeper.params
-# seeds=7: every setting of the sweep with seeds 0,1,2,3,4,5,6 (the report gives mean ± std over them).
-seed: 0,1,2,3,4,5,6
