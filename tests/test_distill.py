@@ -82,7 +82,9 @@ def test_the_teacher_stays_frozen_out_of_the_student_and_a_student_resumes(teach
     assert set(saved["state_dict"]) == set(system.state_dict())
     assert not any("teacher" in k for k in saved["state_dict"])
     metrics = run["metrics"]
-    assert metrics["distill"]["teacher_rays_rendered"] == metrics["distill"]["target_rays"] > 0
+    lean = metrics["distill"]["lean_check"]  # the lean pass's probe renders its rays twice (exact, lean)
+    assert lean is not None and lean["probe_rays"] > 0
+    assert metrics["distill"]["teacher_rays_rendered"] == metrics["distill"]["target_rays"] + 2 * lean["probe_rays"]
     assert metrics["cost"]["teacher_render_s"] > 0 and metrics["cost"]["cache_hit"] is False
     assert {"train/loss/teacher_rgb", "train/loss/teacher_novel_rgb", "train/loss/rgb_fine"} <= set(
         (tmp_path / "student" / "logs" / "metrics.csv").read_text().splitlines()[0].split(","))

@@ -36,16 +36,22 @@ class Curve:
         return reached[-1] if reached else None
 
 
+def logged_by_step(log: Path, keys: tuple[str, ...]) -> dict[int, dict[str, float]]:
+    """The values of ``keys`` that a run's ``logs/metrics.csv`` holds, by step."""
+    by_step: dict[int, dict[str, float]] = {}
+    with open(log, newline="") as f:
+        for row in csv.DictReader(f):
+            values = {k: float(v) for k, v in row.items() if k in keys and v}
+            if values and row.get("step"):
+                by_step.setdefault(int(row["step"]), {}).update(values)
+    return by_step
+
+
 def read_curve(run_dir: Path, label: str | None = None) -> Curve:
     log = run_dir / "logs" / "metrics.csv"
     if not log.is_file():
         raise UserInputError(f"{run_dir}: no logs/metrics.csv (not a run dir, or a run without the csv logger)")
-    by_step: dict[int, dict[str, float]] = {}
-    with open(log, newline="") as f:
-        for row in csv.DictReader(f):
-            values = {k: float(v) for k, v in row.items() if k in ("val/psnr", "time/train_step_s") and v}
-            if values and row.get("step"):
-                by_step.setdefault(int(row["step"]), {}).update(values)
+    by_step = logged_by_step(log, ("val/psnr", "time/train_step_s"))
     points = sorted((v["time/train_step_s"] / 60.0, v["val/psnr"]) for v in by_step.values()
                     if "val/psnr" in v and "time/train_step_s" in v)
     if not points:

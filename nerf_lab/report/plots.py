@@ -66,7 +66,7 @@ def psnr_against(runs: list[Run], key: str, xlabel: str, path: Path, scale: floa
 def learning_curves(runs: list[Run], path: Path) -> Path | None:
     """Validation PSNR against wall-clock seconds of training (``time/train_wall_s``, logged at each
     validation)."""
-    import csv
+    from nerf_lab.report.curves import logged_by_step
 
     plt, fig, ax = _figure()
     drawn = 0
@@ -74,12 +74,7 @@ def learning_curves(runs: list[Run], path: Path) -> Path | None:
         log = run.dir / "logs" / "metrics.csv"
         if not log.is_file():
             continue
-        points: dict[int, dict[str, float]] = {}
-        with open(log, newline="") as f:
-            for row in csv.DictReader(f):
-                values = {k: float(v) for k, v in row.items() if k in ("val/psnr", "time/train_wall_s") and v}
-                if values and row.get("step"):
-                    points.setdefault(int(row["step"]), {}).update(values)
+        points = logged_by_step(log, ("val/psnr", "time/train_wall_s"))
         curve = sorted((v["time/train_wall_s"], v["val/psnr"]) for v in points.values()
                        if "val/psnr" in v and "time/train_wall_s" in v)
         if curve:
