@@ -266,8 +266,7 @@ class Distillation(pl.Callback):
             targets = self.render_targets(teacher, datamodule, poses, trainer, pl_module.device)
             self.cache_hit = False
             self._save_atomically(targets, self.cache_file)
-        self.target_rays = sum(int(t["rgb"].shape[0] * t["rgb"].shape[1] * t["rgb"].shape[2])
-                               for t in (targets["train"], targets.get("novel") or {"rgb": torch.zeros(0, 0, 0)}))
+        self.target_rays = sum(t["opacity"].numel() for t in (targets["train"], targets.get("novel")) if t)
         self._targets = targets
         datamodule.set_teacher_targets(targets["train"], targets.get("novel"), self.novel_fraction)
 
