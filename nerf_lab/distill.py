@@ -151,7 +151,7 @@ class DistillObjective:
         self.teacher_depth, self.teacher_opacity = teacher_depth, teacher_opacity
 
     def terms(self, loss, out: Mapping[str, Tensor], batch: Mapping[str, Tensor], rows: slice,
-              loss_weights: Mapping[str, float], depth_scale: float) -> dict[str, Tensor]:
+              loss_weights: Mapping[str, float], depth_scale: float, gt_terms=None) -> dict[str, Tensor]:
         """Loss terms of one micro-batch.
 
         Args:
@@ -161,6 +161,7 @@ class DistillObjective:
             batch: the whole batch; rows ``[0, n_gt)`` are training rays (``rgb`` and teacher targets),
                 rows from ``n_gt`` on are novel rays (teacher targets only).
             rows: this micro-batch's rows of ``batch``.
+            gt_terms: the system's ``loss_terms(out, target, patch_size)`` for the ground-truth terms.
         """
         n_gt = int(batch.get("n_gt", batch["origins"].shape[0]))
         patch = batch.get("patch_size")
@@ -175,11 +176,10 @@ class DistillObjective:
 
         terms: dict[str, Tensor] = {}
         if gt_rows.stop > 0:
-            if self.gt_weight:
-                gt = batch["rgb"][start:start + gt_rows.stop]
-                for w, key in passes:
-                    name = "rgb_fine" if key == "rgb" else "rgb_coarse"
-                    terms[name] = self.gt_weight * w * loss(out[key][gt_rows], gt, patch)
+            if self.gt_weight and gt_terms is not None:  # the system's own terms (rgb_coarse, rgb_fine)
+                gt_out = {k: out[k][gt_rows] for k in ("rgb", "rgb_coarse") if k in out}
+                for name, value in gt_terms(gt_out, batch["rgb"][start:start + gt_rows.stop], patch).items():
+                    terms[name] = self.gt_weight * value
             if self.teacher_rgb:
                 terms["teacher_rgb"] = self.teacher_rgb * colour(batch["teacher_rgb"][start:start + gt_rows.stop], gt_rows)
         if novel_rows.stop > novel_rows.start and self.teacher_novel_rgb:

@@ -195,7 +195,7 @@ class NeRFSystem(pl.LightningModule):
                               self.sampling, self.background, perturb=True, coarse_rgb=True)
             if self.distill_objective is not None:
                 terms = self.distill_objective.terms(self.loss, out, batch, rows, self.loss_weights,
-                                                     self.sampling.far - self.sampling.near)
+                                                     self.sampling.far - self.sampling.near, self.loss_terms)
             else:
                 terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"))
             total = sum(terms.values())
