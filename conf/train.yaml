@@ -63,3 +63,6 @@ system:
     alex: null
     vgg: null
   scheduler_interval: step   # the lr scheduler steps after every step, or (epoch) after every epoch
+  # a step with a non-finite loss or gradient is skipped (counted in cost.skipped_steps); this many in a
+  # row stop the run, keeping the last good checkpoint (README: Troubleshooting)
+  max_skipped_in_row: 25

@@ -1,5 +1,6 @@
-"""Callbacks: the cost meter that records what a run's accuracy cost in time, memory and throughput, and the
-collapse guard that notices when training has fallen into an empty (background-only) scene."""
+"""Callbacks: the cost meter that records what a run's accuracy cost in time, memory and throughput, the
+collapse guard that notices when training has fallen into an empty (background-only) scene, and the
+interrupt checkpoint that saves a run stopped by Ctrl-C or SIGTERM."""
 
 from __future__ import annotations
 
@@ -56,6 +57,7 @@ class CostMeter(pl.Callback):
 
     def on_fit_end(self, trainer, pl_module) -> None:
         self.fit_seconds += time.perf_counter() - self._fit_start
+        self._fit_start = None
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
         if pl_module.device.type == "cuda":
@@ -81,7 +83,10 @@ class CostMeter(pl.Callback):
             pl_module.log_dict({k: float(v) for k, v in self._at_validation.items()})
 
     def state_dict(self) -> dict:
-        return {"fit_seconds": self.fit_seconds, "step_seconds": self.step_seconds, "steps": self.steps, "rays": self.rays}
+        # a checkpoint saved during fit carries the time spent so far, so a resumed run's time adds up
+        running = time.perf_counter() - self._fit_start if getattr(self, "_fit_start", None) is not None else 0.0
+        return {"fit_seconds": self.fit_seconds + running, "step_seconds": self.step_seconds, "steps": self.steps,
+                "rays": self.rays}
 
     def load_state_dict(self, state_dict: dict) -> None:
         self.fit_seconds = state_dict["fit_seconds"]
@@ -97,6 +102,7 @@ class CostMeter(pl.Callback):
             "steps": self.steps,
             "rays_trained": self.rays,
             "rays_per_s": round(self.rays / self.step_seconds, 1) if self.step_seconds > 0 else None,
+            "skipped_steps": int(getattr(pl_module, "skipped_steps", 0) or 0),
             "peak_rss_mb": round(peak_rss_bytes() / 2**20, 1),
             "peak_cuda_mb": round(torch.cuda.max_memory_allocated() / 2**20, 1) if torch.cuda.is_available() else None,
             "render_s_per_image": round(sorted(render)[len(render) // 2], 4) if render else None,
@@ -193,6 +199,8 @@ class CollapseGuard(pl.Callback):
         step = trainer.global_step
         if self._probe is None or step % self.check_every or self.collapse_step is not None:
             return
+        if self.history and self.history[-1]["step"] == step:  # a skipped (non-finite) step did not move on
+            return
         was_training = pl_module.training
         pl_module.eval()
         stats = self.measure(pl_module)
@@ -228,3 +236,36 @@ class CollapseGuard(pl.Callback):
     def summary(self) -> dict:
         return {"collapse_detected": self.collapse_step is not None, "collapse_step": self.collapse_step,
                 "checks": len(self.history), "last_check": self.history[-1] if self.history else None}
+
+
+class InterruptCheckpoint(pl.Callback):
+    """On Ctrl-C (SIGINT) or SIGTERM during fit, save ``<checkpoints>/last.ckpt`` at the step reached and
+    write ``metrics.json`` with ``status: interrupted``, the step and the command that resumes the run.
+
+    Lightning turns SIGTERM into an exception at the next batch boundary and SIGINT into KeyboardInterrupt;
+    both reach ``on_exception``. SIGKILL cannot be caught: a killed run keeps its last periodic checkpoint
+    (``callbacks.model_checkpoint.every_n_train_steps``)."""
+
+    def __init__(self, filename: str = "last.ckpt") -> None:
+        self.filename = filename
+        self.saved: Path | None = None
+
+    def on_exception(self, trainer, pl_module, exception: BaseException) -> None:
+        from lightning.pytorch.utilities.exceptions import SIGTERMException
+
+        if not isinstance(exception, (KeyboardInterrupt, SIGTERMException)) or trainer.state.fn != "fit":
+            return
+        which = "SIGTERM" if isinstance(exception, SIGTERMException) else "Ctrl-C (SIGINT)"
+        checkpoint = trainer.checkpoint_callback
+        directory = Path(checkpoint.dirpath) if checkpoint is not None and checkpoint.dirpath else \
+            Path(trainer.default_root_dir) / "checkpoints"
+        self.saved = directory / self.filename
+        trainer.save_checkpoint(self.saved)
+        out = Path(trainer.default_root_dir)
+        resume = f"python train.py ckpt_path={self.saved}"
+        from nerf_lab.run import write_json
+
+        write_json(out / "metrics.json", {"status": "interrupted", "signal": which, "step": trainer.global_step,
+                                          "checkpoint": str(self.saved), "resume": resume})
+        print(f"interrupted by {which} at step {trainer.global_step}: saved {self.saved}; resume with: {resume}",
+              file=sys.stderr, flush=True)

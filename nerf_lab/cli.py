@@ -1,10 +1,16 @@
-"""Shared command-line behaviour: a user's mistake is one line on stderr and exit status 2."""
+"""Shared command-line behaviour: a user's mistake is one line on stderr and exit status 2 (an unwritable run
+dir too, checked by a Hydra callback before Hydra creates it); a run that stopped itself (non-finite steps) or a
+full disk one line and status 1; SIGTERM status 143 after the interrupt checkpoint."""
 
 from __future__ import annotations
 
+import errno
+import signal
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+
+from hydra.experimental.callback import Callback
 
 
 def user_error(err: BaseException) -> BaseException | None:
@@ -22,14 +28,67 @@ def user_error(err: BaseException) -> BaseException | None:
     return None
 
 
+STORAGE_ERRNOS = (errno.ENOSPC, errno.EDQUOT, errno.EROFS)
+
+
+def storage_error(err: BaseException) -> OSError | None:
+    """The full-disk, over-quota or read-only-filesystem error behind ``err`` (following its causes), if any."""
+    seen: BaseException | None = err
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.errno in STORAGE_ERRNOS:
+            return seen
+        seen = seen.__cause__ or seen.__context__
+    return None
+
+
+class RunDirCheck(Callback):
+    """A Hydra callback: before Hydra creates the run (or sweep) dir, check that it can be created, so that an
+    unwritable ``hydra.run.dir`` is one line and exit status 2 rather than Hydra's traceback."""
+
+    def on_run_start(self, config, **kwargs) -> None:
+        self._check("hydra.run.dir", config.hydra.run.dir)
+
+    def on_multirun_start(self, config, **kwargs) -> None:
+        self._check("hydra.sweep.dir", config.hydra.sweep.dir)
+
+    @staticmethod
+    def _check(key: str, directory: str) -> None:
+        import os
+        from pathlib import Path
+
+        path = Path(directory).absolute()
+        existing = next(p for p in (path, *path.parents) if p.exists())
+        if existing.is_dir() and os.access(existing, os.W_OK | os.X_OK):
+            return
+        why = "is not a directory" if not existing.is_dir() else "is not writable"
+        print(f"error: {key}={directory}: cannot create the run dir there ({existing} {why}); "
+              f"give another with {key}=...", file=sys.stderr)
+        raise SystemExit(2)
+
+
 @contextmanager
 def exit_on_user_error() -> Iterator[None]:
-    """Turn a user-input error into ``error: <message>`` on stderr and exit status 2 (no traceback);
-    anything else propagates."""
+    """Turn a user-input error into ``error: <message>`` on stderr and exit status 2 (no traceback), a
+    :class:`~nerf_lab.errors.RunStopped` into its message and status 1, and Lightning's SIGTERM exit (after
+    the interrupt checkpoint is saved) into status 143; anything else propagates."""
+    from nerf_lab.errors import RunStopped
+
     try:
         yield
-    except Exception as err:
-        cause = user_error(err)
+    except BaseException as err:
+        # Lightning raises this (a SystemExit without a code) on SIGTERM; it can only come once it is loaded
+        sigterm = getattr(sys.modules.get("lightning.pytorch.utilities.exceptions"), "SIGTERMException", ())
+        if sigterm and isinstance(err, sigterm):
+            raise SystemExit(128 + signal.SIGTERM) from None
+        if isinstance(err, RunStopped):
+            print(f"error: {err}", file=sys.stderr)
+            raise SystemExit(1) from None
+        full = storage_error(err)
+        if full is not None:  # write_json keeps the previous file whole
+            print(f"error: cannot write {full.filename or 'a result file'}: {full.strerror}; the previous file, "
+                  "if any, is unchanged: free space (or fix the permissions) and run again", file=sys.stderr)
+            raise SystemExit(1) from None
+        cause = user_error(err) if isinstance(err, Exception) else None
         if cause is None:
             raise
         print(f"error: {cause}", file=sys.stderr)

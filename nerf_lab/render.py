@@ -58,9 +58,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=int, help="image height (default: the json's 'h', else square)")
     args = parser.parse_args(argv)
     with exit_on_user_error():
+        meta = read_transforms(args.poses)  # a bad poses file fails before the run is loaded
         system, cfg, ckpt = load_system(args.run, args.checkpoint)
         run_dir = Path(cfg.paths.output_dir)
-        meta = read_transforms(args.poses)
         width = args.width or meta.get("w") or _training_width(run_dir)
         height = args.height or meta.get("h") or width
         out = args.out or run_dir / "novel_views" / Path(args.poses).stem

@@ -28,9 +28,14 @@ def write_json(path: str | Path, payload: dict) -> None:
     """Write JSON through a temporary file and a rename: readers never see half a file."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    text = json.dumps(payload, indent=2, default=str, allow_nan=False)
     tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(payload, indent=2, default=str, allow_nan=False))
-    os.replace(tmp, path)
+    try:  # a failed write (a full disk) leaves the previous file as it was, and no temporary file
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
@@ -95,10 +100,12 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
 def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """Fit and test one run. Returns (metrics written to metrics.json, the objects built)."""
     from nerf_lab.callbacks import reset_peak_rss
+    from nerf_lab.config_checks import check_config, check_data
 
     reset_peak_rss()  # this run's own peak, also in a multirun that shares the process
     with open_dict(cfg):
         cfg = derive_settings(cfg)
+    check_config(cfg)  # a bad value, checkpoint or output dir: one line before anything is built
     recipe = Path(cfg.paths.output_dir) / ".hydra" / "config.yaml"
     if recipe.is_file():  # the run's recipe holds the values actually used
         OmegaConf.save(cfg, recipe)
@@ -108,6 +115,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     datamodule = hydra.utils.instantiate(cfg.data, preprocess=preprocess)
     datamodule.prepare_data()
     datamodule.setup("fit")
+    check_data(cfg, datamodule)  # limits that depend on the data: rays per batch, patch size
     if preprocess is not None and cfg.system.get("background") is not None:
         with open_dict(cfg):  # the model composites against the background as its training pixels show it
             import torch
@@ -118,6 +126,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     if recipe.is_file():
         OmegaConf.save(cfg, recipe)
     system, trainer, callbacks, restarts = fit_with_restarts(cfg, datamodule, recipe)
+    if system.stop_reason is not None:  # non-finite steps in a row: no test of weights that stopped learning
+        raise stopped_run(system, trainer, callbacks, cfg)
     trainer.test(system, datamodule=datamodule, verbose=False)
     cost = next((c for c in callbacks if hasattr(c, "summary") and hasattr(c, "fit_seconds")), None)
     cost_summary = cost.summary(system) if cost else {}
@@ -144,6 +154,31 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
     return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
+
+
+def stopped_run(system, trainer, callbacks, cfg: DictConfig) -> "RunStopped":
+    """Write metrics.json for a run that stopped itself (``status: stopped``, why, the checkpoint it keeps and
+    its cost so far) and return the error that reports it."""
+    from nerf_lab.errors import RunStopped
+
+    checkpoint = trainer.checkpoint_callback
+    kept = Path(checkpoint.last_model_path) if checkpoint is not None and checkpoint.last_model_path else None
+    kept_step = None
+    if kept is not None and kept.is_file():
+        import torch
+
+        kept_step = int(torch.load(kept, map_location="cpu", weights_only=False)["global_step"])
+    cost = next((c for c in callbacks if hasattr(c, "summary") and hasattr(c, "fit_seconds")), None)
+    message = f"run stopped: {system.stop_reason}"
+    if kept is not None and kept_step is not None:
+        message += f"; last good checkpoint {kept} (step {kept_step})"
+    if trainer.is_global_zero:
+        write_json(Path(cfg.paths.output_dir) / "metrics.json",
+                   {"status": "stopped", "error": message, "step": trainer.global_step,
+                    "checkpoint": str(kept) if kept_step is not None else None, "checkpoint_step": kept_step,
+                    "cost": cost.summary(system) if cost else {},
+                    "config": OmegaConf.to_container(cfg, resolve=True)})
+    return RunStopped(message)
 
 
 def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path):
@@ -210,12 +245,17 @@ def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str
 def run_or_record_failure(cfg: DictConfig, in_multirun: bool) -> dict[str, Any] | None:
     """``train`` for one job; in a multirun a failing job writes its error to metrics.json and the sweep
     goes on, while a single run lets the error reach the user."""
+    from nerf_lab.errors import RunStopped
+
     try:
         metrics, _ = train(cfg)
         return metrics
     except Exception as err:  # noqa: BLE001 - a sweep records every kind of failure
         if not in_multirun:
             raise
+        if isinstance(err, RunStopped):  # its metrics.json already says why
+            log.error("job stopped: %s", err)
+            return None
         out = Path(cfg.paths.output_dir)
         log.error("job failed: %s", err)
         write_json(out / "metrics.json", {"status": "failed", "error": f"{type(err).__name__}: {err}",

@@ -15,6 +15,7 @@ from torch import Tensor, nn
 
 from nerf_lab import metrics
 from nerf_lab.rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
+from nerf_lab.seeding import STEP_JITTER, derived_seed, run_seed
 from nerf_lab.visualize import save_depth_png, save_gif, save_png
 
 log = logging.getLogger(__name__)
@@ -117,6 +118,7 @@ class NeRFSystem(pl.LightningModule):
         lpips_nets: tuple[str, ...] = ("alex", "vgg"),
         lpips_weights: Mapping[str, str | None] | None = None,
         scheduler_interval: str = "step",
+        max_skipped_in_row: int = 25,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
@@ -147,6 +149,15 @@ class NeRFSystem(pl.LightningModule):
         # set by nerf_lab.run from conf/preprocess: renders are compared in its evaluate_in space
         self.preprocess = None
         self.recent_train_mse: list[float] = []  # fine-pass MSE against the ground truth, the last 50 steps
+        if int(max_skipped_in_row) < 1:
+            from nerf_lab.errors import UserInputError
+
+            raise UserInputError(f"system.max_skipped_in_row must be >= 1, got {max_skipped_in_row!r}")
+        # a step whose loss or gradient is not finite is skipped (no parameter or Adam state changes);
+        # this many in a row stop the run (stop_reason), keeping the last good checkpoint
+        self.max_skipped_in_row = int(max_skipped_in_row)
+        self.skipped_steps, self.skipped_in_row = 0, 0
+        self.stop_reason: str | None = None
 
     def configure_model(self) -> None:
         """With ``compile_fields``, ``torch.compile`` each field in place (parameter names and checkpoints
@@ -182,12 +193,15 @@ class NeRFSystem(pl.LightningModule):
         return per_patch * max(1, self.micro_batch // per_patch)
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
+        # this step's stratified jitter is a function of (seed, step): a resumed run draws the same
+        torch.manual_seed(derived_seed(run_seed(), STEP_JITTER, self.global_step + self.skipped_steps))
         optimizer = self.optimizers()
         optimizer.zero_grad(set_to_none=True)
         n_rays = batch["origins"].shape[0]
         step_rows = self._micro_batch_rows(batch)
         logged: dict[str, Tensor] = {}
         fine_sse, gt_values = torch.zeros((), device=self.device), 0
+        non_finite = None
         for start in range(0, n_rays, step_rows):
             rows = slice(start, min(start + step_rows, n_rays))
             share = (rows.stop - rows.start) / n_rays
@@ -200,14 +214,23 @@ class NeRFSystem(pl.LightningModule):
                 terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"))
             total = sum(terms.values())
             if not bool(torch.isfinite(total)):
-                raise FloatingPointError(f"non-finite training loss at step {self.global_step}: "
-                                         + ", ".join(f"{k}={float(v):.4g}" for k, v in terms.items()))
+                non_finite = "loss " + ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in terms.items())
+                break
             self.manual_backward(total * share)
             for name, value in terms.items():
                 logged[name] = logged.get(name, 0.0) + value.detach() * share
             gt = batch["rgb"][rows]  # rows past n_gt (a distillation's novel rays) have no ground truth
             fine_sse = fine_sse + torch.sum((out["rgb"][: gt.shape[0]].detach().float() - gt) ** 2)
             gt_values += gt.numel()
+        if non_finite is None:
+            grads = [p.grad for p in self.parameters() if p.grad is not None]
+            norm = torch.nn.utils.get_total_norm(grads) if grads else torch.zeros(())
+            if not bool(torch.isfinite(norm)):
+                non_finite = f"gradient norm {float(norm):.4g}"
+        if non_finite is not None:
+            self.skip_step(optimizer, non_finite)
+            return
+        self.skipped_in_row = 0
         optimizer.step()
         scheduler = self.lr_schedulers()
         if scheduler is not None and self.scheduler_interval == "step":
@@ -215,9 +238,29 @@ class NeRFSystem(pl.LightningModule):
         for name, value in logged.items():
             self.log(f"train/loss/{name}", value)
         self.log("train/loss", sum(logged.values()), prog_bar=True)
+        self.log("train/skipped_steps", float(self.skipped_steps))
         if gt_values:
             self.recent_train_mse = [*self.recent_train_mse[-49:], float(fine_sse) / gt_values]
             self.log("train/psnr", -10.0 * torch.log10((fine_sse / gt_values).clamp_min(1e-10)), prog_bar=True)
+
+    def skip_step(self, optimizer, why: str) -> None:
+        """Leave the parameters and the optimiser's state as they are for this batch; count it, and stop the
+        run after ``max_skipped_in_row`` in a row."""
+        optimizer.zero_grad(set_to_none=True)
+        self.skipped_steps += 1
+        self.skipped_in_row += 1
+        self.log("train/skipped_steps", float(self.skipped_steps))
+        log.warning("step %d skipped: non-finite %s (%d in a row)", self.global_step, why, self.skipped_in_row)
+        if self.skipped_in_row >= self.max_skipped_in_row:
+            self.stop_reason = (f"{self.skipped_in_row} steps in a row had a non-finite loss or gradient "
+                                f"(last: {why}) at step {self.global_step}")
+            self.trainer.should_stop = True
+
+    def on_save_checkpoint(self, checkpoint: dict) -> None:
+        checkpoint["nerf_lab"] = {"skipped_steps": self.skipped_steps}
+
+    def on_load_checkpoint(self, checkpoint: dict) -> None:
+        self.skipped_steps = int(checkpoint.get("nerf_lab", {}).get("skipped_steps", 0))
 
     def on_train_epoch_end(self) -> None:
         scheduler = self.lr_schedulers()

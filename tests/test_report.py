@@ -58,7 +58,7 @@ def test_a_failed_job_is_a_column_with_its_error(sweeps):
     runs = collect_runs([sweeps["bad"]])
     table = build_table("runs", runs)
     assert table.settings == ["0.001", "-1.0"]
-    assert "-1.0" in table.failed and "Invalid learning rate" in table.failed["-1.0"]
+    assert "-1.0" in table.failed and "model.lr=-1.0: expected a finite number > 0" in table.failed["-1.0"]
     assert "**failed: " in markdown(table) and table.cell("quality.test.psnr", "-1.0").values == []
 
 

@@ -8,6 +8,9 @@ model_checkpoint:
   every_n_train_steps: 500
 cost_meter:
   _target_: nerf_lab.callbacks.CostMeter
+# Ctrl-C or SIGTERM: save checkpoints/last.ckpt and a metrics.json with status interrupted and the resume command
+interrupt_checkpoint:
+  _target_: nerf_lab.callbacks.InterruptCheckpoint
 progress_bar:
   _target_: lightning.pytorch.callbacks.TQDMProgressBar
   refresh_rate: 10

@@ -9,7 +9,7 @@ data:
   precrop_steps: 100   # as in experiment=distillation: N-step runs should see whole views
 hydra:
   sweep:
-    dir: multiruns/architecture/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multiruns/architecture/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.runtime.choices.distill_grid}_s${seed}
   sweeper:
     params:

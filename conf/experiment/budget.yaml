@@ -12,7 +12,7 @@ scheduler:
   time_budget: ${trainer.max_time}
 hydra:
   sweep:
-    dir: multiruns/budget/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multiruns/budget/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.runtime.choices.budget_setting}_s${seed}
   sweeper:
     params:

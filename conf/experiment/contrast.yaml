@@ -10,7 +10,7 @@ trainer:
   max_steps: 2000
 hydra:
   sweep:
-    dir: multiruns/contrast/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multiruns/contrast/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.runtime.choices.contrast_case}_s${seed}
   sweeper:
     params:

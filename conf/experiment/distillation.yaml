@@ -11,7 +11,7 @@ data:
   precrop_steps: 100   # the default scene is not mostly background, and N-step runs should see whole views
 hydra:
   sweep:
-    dir: multiruns/distillation/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multiruns/distillation/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.runtime.choices.distill_grid}_s${seed}
   sweeper:
     params:

@@ -8,7 +8,7 @@ trainer:
   max_steps: ${grid.steps}
 hydra:
   sweep:
-    dir: multiruns/loss_zoo/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multiruns/loss_zoo/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.runtime.choices.loss}_s${seed}
   sweeper:
     params:

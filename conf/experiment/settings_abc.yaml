@@ -20,7 +20,7 @@ data:
   precrop_steps: 100
 hydra:
   sweep:
-    dir: multiruns/settings_abc/${now:%Y-%m-%d_%H-%M-%S}
+    dir: multiruns/settings_abc/${now:%Y-%m-%d_%H-%M-%S_%f}
     subdir: ${hydra.runtime.choices.abc_setting}_s${seed}
   sweeper:
     params:

@@ -7,3 +7,7 @@ sweep:
   subdir: ${hydra.job.num}
 job:
   chdir: false
+# an unwritable hydra.run.dir / hydra.sweep.dir is one line (exit 2) before Hydra tries to create it
+callbacks:
+  run_dir_check:
+    _target_: nerf_lab.cli.RunDirCheck

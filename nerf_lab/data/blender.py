@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
-import imageio.v3 as iio
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -38,35 +38,189 @@ class ViewSet:
     names: list[str] | None = None
 
 
-def _field(obj: dict, key: str, where: Path):
+#: Tolerance on a camera-to-world matrix: max |R^T R - I| of its rotation block, and max |last row - [0, 0, 0, 1]|.
+#: Blender's files are accurate to ~1e-6; a matrix off by more is not a rigid transform.
+RIGID_TOLERANCE = 1e-2
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _describe(value) -> str:
+    """A JSON value's type, with a short repr for scalars: for messages."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return f"the boolean {str(value).lower()}"
+    if isinstance(value, dict):
+        return "an object"
+    if isinstance(value, list):
+        return f"a list of {len(value)}"
+    text = repr(value)
+    text = text if len(text) <= 40 else text[:37] + "..."
+    return f"the {'string' if isinstance(value, str) else 'number'} {text}"
+
+
+def _as_number(value) -> float | None:
+    """``value`` as a float when it is a JSON number (not a boolean), else None; may be nan/inf."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    try:
+        return float(value)
+    except OverflowError:  # an integer too large for a float
+        return math.inf
+
+
+def _field(obj: dict, key: str, where: Path | str, what: str = ""):
     if key not in obj:
-        raise DatasetFormatError(f"{where}: missing field '{key}'")
+        raise DatasetFormatError(f"{where}: missing field '{key}'" + (f" ({what})" if what else ""))
     return obj[key]
 
 
+def _check_pose(matrix, where: str) -> None:
+    """A 4x4 list of finite numbers whose rotation block is orthonormal and last row is [0, 0, 0, 1]."""
+    expected = "a 4x4 camera-to-world matrix (4 rows of 4 numbers)"
+    if not isinstance(matrix, list):
+        raise DatasetFormatError(f"{where} must be {expected}, got {_describe(matrix)}")
+    if len(matrix) != 4:
+        raise DatasetFormatError(f"{where} must be {expected}, got {len(matrix)} rows")
+    for i, row in enumerate(matrix):
+        if not isinstance(row, list) or len(row) != 4:
+            got = f"{len(row)} entries" if isinstance(row, list) else _describe(row)
+            raise DatasetFormatError(f"{where} must be {expected}, got row {i} with {got}")
+        for j, value in enumerate(row):
+            number = _as_number(value)
+            if number is None:
+                raise DatasetFormatError(f"{where}[{i}][{j}] must be a number, got {_describe(value)}")
+            if not math.isfinite(number):
+                raise DatasetFormatError(f"{where}[{i}][{j}] is {value}, expected a finite number")
+    m = np.array(matrix, dtype=np.float64)
+    last_row_error = float(np.abs(m[3] - (0.0, 0.0, 0.0, 1.0)).max())
+    if last_row_error > RIGID_TOLERANCE:
+        raise DatasetFormatError(f"{where} is not a rigid transform: its last row must be [0, 0, 0, 1], "
+                                 f"got {[float(v) for v in m[3]]}")
+    rotation = m[:3, :3]
+    error = float(np.abs(rotation.T @ rotation - np.eye(3)).max())
+    if error > RIGID_TOLERANCE:
+        raise DatasetFormatError(f"{where} is not a rigid transform: its 3x3 rotation block is not orthonormal "
+                                 f"(max |R^T R - I| = {error:.3g}, tolerance {RIGID_TOLERANCE:g})")
+
+
 def read_transforms(path: str | Path) -> dict:
-    """Parse one ``transforms_*.json``, checking the fields the format requires."""
+    """Parse one ``transforms_*.json``, checking the fields the format requires: ``camera_angle_x`` in
+    (0, pi), a non-empty list ``frames`` of objects with a rigid 4x4 ``transform_matrix``, and optional
+    ``w``/``h`` as positive whole numbers. Any fault is a :class:`DatasetFormatError` naming the file."""
     path = Path(path)
+    if path.is_dir():
+        raise DatasetFormatError(f"{path}: is a directory, expected a transforms JSON file")
     if not path.is_file():
         raise DatasetFormatError(f"{path}: file not found")
     try:
-        meta = json.loads(path.read_text())
+        raw = path.read_bytes()
+    except OSError as err:
+        raise DatasetFormatError(f"{path}: cannot read the file ({err.strerror or err})") from None
+    try:
+        meta = json.loads(raw)
     except json.JSONDecodeError as err:
         raise DatasetFormatError(f"{path}: not valid JSON ({err})") from None
-    _field(meta, "camera_angle_x", path)
-    frames = _field(meta, "frames", path)
-    if not isinstance(frames, list) or not frames:
-        raise DatasetFormatError(f"{path}: field 'frames' must be a non-empty list")
+    except UnicodeDecodeError:
+        raise DatasetFormatError(f"{path}: not valid JSON (the file is not UTF-8 text)") from None
+    if not isinstance(meta, dict):
+        raise DatasetFormatError(f"{path}: expected a JSON object with 'camera_angle_x' and 'frames' at the top "
+                                 f"level, got {_describe(meta)}")
+    angle = _field(meta, "camera_angle_x", path, "the horizontal field of view in radians")
+    number = _as_number(angle)
+    if number is None:
+        raise DatasetFormatError(f"{path}: field 'camera_angle_x' must be a number (the horizontal field of view "
+                                 f"in radians), got {_describe(angle)}")
+    if not (math.isfinite(number) and 0.0 < number < math.pi):
+        raise DatasetFormatError(f"{path}: field 'camera_angle_x' must be an angle in (0, pi) radians, got {angle}")
+    for key in ("w", "h"):
+        if key in meta:
+            size = _as_number(meta[key])
+            if size is None or not size.is_integer() or size < 1:
+                raise DatasetFormatError(f"{path}: field '{key}' must be a positive whole number of pixels, "
+                                         f"got {_describe(meta[key])}")
+    frames = _field(meta, "frames", path, "the list of views, each with a 'transform_matrix'")
+    if not isinstance(frames, list):
+        raise DatasetFormatError(f"{path}: field 'frames' must be a list of frame objects, got {_describe(frames)}")
+    if not frames:
+        raise DatasetFormatError(f"{path}: field 'frames' is empty: expected at least one frame with a "
+                                 f"'transform_matrix' (camera pose)")
     for k, frame in enumerate(frames):
-        matrix = np.asarray(_field(frame, "transform_matrix", path.with_name(f"{path.name} frames[{k}]")), dtype=np.float64)
-        if matrix.shape != (4, 4):
-            raise DatasetFormatError(f"{path}: frames[{k}].transform_matrix must be 4x4, got shape {matrix.shape}")
+        if not isinstance(frame, dict):
+            raise DatasetFormatError(f"{path}: frames[{k}] must be an object with a 'transform_matrix', "
+                                     f"got {_describe(frame)}")
+        if "transform_matrix" not in frame:
+            raise DatasetFormatError(f"{path}: frames[{k}] has no field 'transform_matrix' "
+                                     f"(its 4x4 camera-to-world pose)")
+        _check_pose(frame["transform_matrix"], f"{path}: frames[{k}].transform_matrix")
     return meta
 
 
 def _frame_image_path(root: Path, file_path: str) -> Path:
     path = (root / file_path).resolve()
     return path if path.suffix else path.with_suffix(".png")
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip().splitlines()
+    return text[0] if text else type(err).__name__
+
+
+def read_image(path: Path, where: str) -> np.ndarray:
+    """Decode an image file to (H, W, 4) float32 RGBA in [0, 1].
+
+    8-bit gray (L), gray+alpha (LA), palette (P, with or without transparency), RGB (alpha 1) and RGBA are
+    converted with Pillow; 16-bit gray keeps its 16 bits; 16-bit RGB(A) and gray+alpha are read by Pillow
+    at 8 bits (their high byte). A file that does not decode, or whose content is another format than its
+    name says (JPEG bytes in a ``.png``), is a :class:`DatasetFormatError` starting with ``where`` and
+    naming ``path``.
+    """
+    from PIL import Image, UnidentifiedImageError
+
+    expected = Image.registered_extensions().get(path.suffix.lower())
+    try:
+        with open(path, "rb") as f:
+            head = f.read(16)
+    except OSError as err:
+        raise DatasetFormatError(f"{where}: cannot read image {path} ({err.strerror or err})") from None
+    if not head:
+        raise DatasetFormatError(f"{where}: image {path} is an empty file, expected {expected or 'an image'} data")
+    try:
+        with Image.open(path) as im:
+            if expected is not None and im.format != expected:
+                raise DatasetFormatError(f"{where}: image {path} holds {im.format} data, not {expected} as its "
+                                         f"name says: re-save it as {expected}")
+            im.load()
+            return _rgba_pixels(im, path, where)
+    except DatasetFormatError:
+        raise
+    except UnidentifiedImageError:
+        if head.startswith(_PNG_SIGNATURE):
+            raise DatasetFormatError(f"{where}: image {path} is a truncated or corrupt PNG "
+                                     f"(Pillow cannot read its header)") from None
+        raise DatasetFormatError(f"{where}: image {path} is not an image file Pillow can read, expected "
+                                 f"{expected or 'an image'} data (the file starts with {head[:8]!r})") from None
+    except Exception as err:  # noqa: BLE001 - any decoder failure is a bad file: zlib, struct, EOF, PIL's own
+        raise DatasetFormatError(f"{where}: image {path} is truncated or corrupt ({_first_line(err)})") from None
+
+
+def _rgba_pixels(im, path: Path, where: str) -> np.ndarray:
+    if im.mode.startswith("I;16") or (im.mode == "I" and im.format == "PNG"):  # 16-bit grayscale
+        gray = np.asarray(im).astype(np.float32) / 65535.0
+        rgba = np.empty((*gray.shape, 4), np.float32)
+        rgba[..., :3], rgba[..., 3] = gray[..., None], 1.0
+        return rgba
+    if im.mode in ("I", "F", "I;32", "F;32"):  # 32-bit integer / float images: no known range
+        raise DatasetFormatError(f"{where}: image {path} has pixel mode '{im.mode}' (32-bit), expected 8- or "
+                                 f"16-bit gray, gray+alpha, palette, RGB or RGBA")
+    if im.mode != "RGBA":
+        try:
+            im = im.convert("RGBA")
+        except ValueError as err:
+            raise DatasetFormatError(f"{where}: image {path} has pixel mode '{im.mode}', which does not convert "
+                                     f"to RGBA ({_first_line(err)})") from None
+    return np.asarray(im).astype(np.float32) / 255.0
 
 
 def target_size(height: int, width: int, resolution: int | None) -> tuple[int, int]:
@@ -107,13 +261,28 @@ def load_split(
     """
     root = Path(root)
     meta_path = root / f"transforms_{split}.json"
+    if not root.exists():
+        raise DatasetFormatError(f"{root}: data dir not found (expected a Blender-format scene dir holding "
+                                 f"{meta_path.name})")
+    if not root.is_dir():
+        raise DatasetFormatError(f"{root}: is a file, not a data dir (expected a Blender-format scene dir "
+                                 f"holding {meta_path.name})")
+    if not meta_path.exists():
+        raise DatasetFormatError(f"{meta_path}: file not found (a Blender-format scene dir holds "
+                                 f"transforms_train.json, transforms_val.json and transforms_test.json)")
     meta = read_transforms(meta_path)
     frames = meta["frames"]
     poses = torch.tensor(np.array([f["transform_matrix"] for f in frames], dtype=np.float32))
+    for k, frame in enumerate(frames):
+        file_path = frame.get("file_path")
+        if "file_path" in frame and (not isinstance(file_path, str) or not file_path.strip()):
+            raise DatasetFormatError(f"{meta_path}: frames[{k}].file_path must be a non-empty string (an image "
+                                     f"path relative to the json), got {_describe(file_path)}")
     has_files = all("file_path" in f for f in frames)
     if require_images and not has_files:
         missing = next(k for k, f in enumerate(frames) if "file_path" not in f)
-        raise DatasetFormatError(f"{meta_path}: frames[{missing}] has no field 'file_path'")
+        raise DatasetFormatError(f"{meta_path}: frames[{missing}] has no field 'file_path' (its image, "
+                                 f"relative to the json)")
     if not has_files:
         height, width = int(meta.get("h", 800)), int(meta.get("w", 800))
         out_h, out_w = target_size(height, width, resolution)
@@ -121,23 +290,24 @@ def load_split(
         return ViewSet(poses=poses, height=out_h, width=out_w, focal=focal)
 
     rgbs, alphas, depths, names = [], [], [], []
-    for frame in frames:
+    first = None
+    for k, frame in enumerate(frames):
+        where = f"{meta_path}: frames[{k}]"
         image_path = _frame_image_path(root, frame["file_path"])
         if not image_path.is_file():
-            raise DatasetFormatError(f"{meta_path}: image '{frame['file_path']}' not found at {image_path}")
-        pixels = np.asarray(iio.imread(image_path))
-        if pixels.ndim == 2:
-            pixels = np.repeat(pixels[..., None], 3, axis=-1)
-        scale = 65535.0 if pixels.dtype == np.uint16 else 255.0
-        pixels = pixels.astype(np.float32) / scale
+            raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {image_path}")
+        pixels = read_image(image_path, where)
+        if first is None:
+            first = (image_path, pixels.shape[:2])
+        elif pixels.shape[:2] != first[1]:
+            (h0, w0), (h, w) = first[1], pixels.shape[:2]
+            raise DatasetFormatError(f"{where}: image {image_path} is {w}x{h} pixels, but frames[0] "
+                                     f"({first[0].name}) is {w0}x{h0}: all images of a split must be one size")
         rgbs.append(pixels[..., :3])
-        alphas.append(pixels[..., 3] if pixels.shape[-1] == 4 else np.ones(pixels.shape[:2], np.float32))
+        alphas.append(pixels[..., 3])
         depth_path = image_path.with_name(image_path.stem + "_depth.npy")
-        depths.append(np.load(depth_path).astype(np.float32) if depth_path.is_file() else None)
+        depths.append(_read_depth(depth_path, pixels.shape[:2], where) if depth_path.is_file() else None)
         names.append(image_path.stem)
-    shapes = {r.shape for r in rgbs}
-    if len(shapes) != 1:
-        raise DatasetFormatError(f"{meta_path}: images differ in size: {sorted(shapes)}")
     height, width = rgbs[0].shape[:2]
     out_h, out_w = target_size(height, width, resolution)
     bg = torch.tensor(background, dtype=torch.float32)
@@ -154,3 +324,24 @@ def load_split(
     focal = focal_from_fov(float(meta["camera_angle_x"]), width) * out_w / width
     return ViewSet(poses=poses, height=out_h, width=out_w, focal=focal, images=images, alphas=alpha_small,
                    depths=depth, names=names)
+
+
+def _read_depth(path: Path, shape: tuple[int, int], where: str) -> np.ndarray:
+    """A view's exact depth map (``<image stem>_depth.npy``): an (H, W) array like its image."""
+    expected = f"an array written by numpy.save with its image's shape {tuple(shape)}"
+    try:
+        with open(path, "rb") as f:
+            magic = f.read(6)
+    except OSError as err:
+        raise DatasetFormatError(f"{where}: cannot read depth map {path} ({err.strerror or err})") from None
+    if magic != b"\x93NUMPY":
+        raise DatasetFormatError(f"{where}: depth map {path} is not a .npy file, expected {expected}")
+    try:
+        depth = np.load(path, allow_pickle=False)
+    except Exception as err:  # noqa: BLE001 - any failure to parse the file is a bad file
+        raise DatasetFormatError(f"{where}: depth map {path} is not a readable .npy array "
+                                 f"({_first_line(err)})") from None
+    if depth.shape != tuple(shape) or not np.issubdtype(depth.dtype, np.number):
+        raise DatasetFormatError(f"{where}: depth map {path} has shape {depth.shape} ({depth.dtype}), expected "
+                                 f"numbers in its image's shape {tuple(shape)}")
+    return depth.astype(np.float32)

@@ -4,6 +4,7 @@ images for validation and test."""
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import lightning.pytorch as pl
@@ -13,6 +14,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from nerf_lab.cameras import rays_from_pose, spherical_pose
 from nerf_lab.data.blender import ViewSet, load_split
+from nerf_lab.seeding import PRECROP_RAYS, RAY_ORDER, batches_trained, derived_seed, run_seed
 
 
 def view_rays(views: ViewSet) -> tuple[Tensor, Tensor]:
@@ -141,26 +143,45 @@ def central_ray_indices(n_views: int, height: int, width: int, frac: float) -> T
 
 
 class RayBatchSampler(torch.utils.data.Sampler):
-    """Index lists of ``batch_size`` rays per step: a fresh permutation of all rays each epoch, except
-    that the first ``precrop_steps`` steps (counted from ``start_step``, so a resumed run does not crop
-    again) draw from ``precrop`` indices only (with replacement), as NeRF's ``precrop_iters``.
-    Randomness comes from torch's global generator, seeded by the run's seed."""
+    """Index lists of ``batch_size`` rays per step: a permutation of all rays per pass over them, except
+    that the first ``precrop_steps`` steps draw from ``precrop`` indices only (with replacement), as NeRF's
+    ``precrop_iters``.
+
+    The batch of step ``s`` is a function of (run seed, ``s``) alone: each ``iter`` starts at the step
+    ``step_source()`` says has been reached (the trainer's batches so far; ``start_step`` without one), so a
+    run resumed from a checkpoint draws what the uninterrupted run would have, and does not crop again."""
 
     def __init__(self, n_rays: int, batch_size: int, precrop: Tensor | None = None, precrop_steps: int = 0,
-                 start_step: int = 0) -> None:
+                 start_step: int = 0, step_source: Callable[[], int] | None = None) -> None:
         self.n_rays, self.batch_size = n_rays, batch_size
         self.precrop, self.precrop_steps, self.step = precrop, precrop_steps, start_step
+        self.step_source = step_source
+        self._order: tuple[int, int, Tensor] | None = None  # (seed, pass, permutation)
 
     def __len__(self) -> int:
         return self.n_rays // self.batch_size
 
+    def order(self, seed: int, pass_index: int) -> Tensor:
+        """The ray permutation of one pass over all rays."""
+        if self._order is None or self._order[:2] != (seed, pass_index):
+            gen = torch.Generator().manual_seed(derived_seed(seed, RAY_ORDER, pass_index))
+            self._order = (seed, pass_index, torch.randperm(self.n_rays, generator=gen))
+        return self._order[2]
+
+    def batch(self, seed: int, step: int) -> list[int]:
+        """The ray indices of step ``step``."""
+        if self.precrop is not None and step < self.precrop_steps:
+            gen = torch.Generator().manual_seed(derived_seed(seed, PRECROP_RAYS, step))
+            return self.precrop[torch.randint(self.precrop.numel(), (self.batch_size,), generator=gen)].tolist()
+        pass_index, b = divmod(step - (self.precrop_steps if self.precrop is not None else 0), len(self))
+        return self.order(seed, pass_index)[b * self.batch_size:(b + 1) * self.batch_size].tolist()
+
     def __iter__(self):
-        order = torch.randperm(self.n_rays)
-        for b in range(len(self)):
-            if self.precrop is not None and self.step < self.precrop_steps:
-                yield self.precrop[torch.randint(self.precrop.numel(), (self.batch_size,))].tolist()
-            else:
-                yield order[b * self.batch_size:(b + 1) * self.batch_size].tolist()
+        if self.step_source is not None:
+            self.step = int(self.step_source())
+        seed = run_seed()
+        for _ in range(len(self)):
+            yield self.batch(seed, self.step)
             self.step += 1
 
 
@@ -327,7 +348,7 @@ class NeRFDataModule(pl.LightningDataModule):
         precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
         trainer = getattr(self, "trainer", None)
         sampler = RayBatchSampler(len(dataset), self.batch_size, precrop, self.precrop_steps,
-                                  start_step=trainer.global_step if trainer is not None else 0)
+                                  step_source=(lambda: batches_trained(trainer)) if trainer is not None else None)
         return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
 
     def _image_loader(self, split: str) -> DataLoader:
