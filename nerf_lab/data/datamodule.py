@@ -181,8 +181,8 @@ class RayBatchSampler(torch.utils.data.Sampler):
             self.step = int(self.step_source())
         seed = run_seed()
         for _ in range(len(self)):
-            yield self.batch(seed, self.step)
-            self.step += 1
+            step, self.step = self.step, self.step + 1  # counted when handed out: an abandoned iter resumes after it
+            yield self.batch(seed, step)
 
 
 def _unbatched(batch):
