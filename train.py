@@ -15,10 +15,12 @@ register_resolvers()
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     from nerf_lab.cli import exit_on_user_error
+    from nerf_lab.launchers import share_threads
     from nerf_lab.run import resume_config, run_or_record_failure
 
     hydra_cfg = HydraConfig.get()
     with exit_on_user_error():
+        share_threads(cfg)  # a job of a parallel sweep takes its share of the cores, not all of them
         if cfg.get("ckpt_path"):
             cfg = resume_config(cfg, list(hydra_cfg.overrides.task))
             OmegaConf.save(cfg, f"{hydra_cfg.runtime.output_dir}/.hydra/config.yaml")

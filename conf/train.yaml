@@ -14,12 +14,17 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null
+  - hparams_search: null   # hparams_search=optuna: a search by Optuna (README: Scale-out)
   - debug: null
 
 task_name: train
 seed: 0
 # seeds=K in a sweep of an experiment: every setting with seeds 0 ... K-1 (the report gives mean ± std)
 seeds: 1
+# torch threads of each run: auto gives each job of a parallel sweep its share of the cores (usable cores //
+# hydra.launcher.n_jobs under joblib, cpus_per_task under submitit; nerf_lab/launchers.py) and leaves a
+# single run torch's default (all cores); a whole number sets every run's; null never touches them
+threads: auto
 # A previous run's checkpoint (e.g. runs/<stamp>/checkpoints/last.ckpt): the run resumes at its step with
 # that run's config; only value overrides (trainer.max_steps=...) given here are applied on top.
 ckpt_path: null
@@ -54,7 +59,9 @@ system:
   micro_batch: ${model.micro_batch}
   # torch.compile the fields (opt-in: README: Performance shows where it gains and where it loses)
   compile_fields: false
-  render_chunk: 1024     # rays per render chunk: 1024 renders as fast as 4096 here at under half the memory
+  # rays per render chunk: auto is 1024 on the CPU (as fast as 4096 here at under half the memory) and, on a
+  # GPU, as many as a quarter of its free memory holds
+  render_chunk: auto
   output_dir: ${paths.output_dir}
   turntable_frames: 24
   # LPIPS backbones for the test metrics, and optional weight files (README: Metrics)

@@ -139,7 +139,8 @@ def check_values(cfg: DictConfig) -> None:
             for size in ("width", "depth"):
                 problems.check(f"{field}.{size}", _whole_at_least(1))
     problems.check("system.micro_batch", _whole_at_least(1))
-    problems.check("system.render_chunk", _whole_at_least(1))
+    if OmegaConf.select(cfg, "system.render_chunk") != "auto":
+        problems.check("system.render_chunk", _whole_at_least(1))
     problems.check("optimizer.lr", _positive_number)
 
     # the data

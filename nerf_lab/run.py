@@ -68,8 +68,9 @@ SCENE_DERIVED = {"data.background": "background", "data.near": "near", "data.far
 
 def derive_settings(cfg: DictConfig) -> DictConfig:
     """Fill every ``auto`` value of :data:`SCENE_DERIVED` — from the simulated scene's spec
-    (``data.scene``), or for real data ``use_viewdirs = true`` — and record in ``settings_source`` where
-    each value came from (``scene``, ``default`` or ``config`` for a value the user set)."""
+    (``data.scene``), or for real data ``use_viewdirs = true`` — and ``trainer.precision=auto`` from the
+    device (:func:`nerf_lab.device.auto_precision`), and record in ``settings_source`` where each value came
+    from (``scene``, ``default``, ``device`` or ``config`` for a value the user set)."""
     from nerf_lab.errors import UserInputError
 
     wanted = [key for key in SCENE_DERIVED if OmegaConf.select(cfg, key) == "auto"]
@@ -93,6 +94,11 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
             sources[key] = "default"
         else:
             raise UserInputError(f"{key}=auto needs a simulated scene (data.scene); set it for data.root")
+    if OmegaConf.select(cfg, "trainer.precision") == "auto":  # what the device supports, recorded in the recipe
+        from nerf_lab.device import auto_precision
+
+        cfg.trainer.precision = auto_precision(OmegaConf.select(cfg, "trainer.accelerator") or "auto")
+        sources["trainer.precision"] = "device"
     cfg.settings_source = sources
     return cfg
 

@@ -14,6 +14,7 @@ import torch
 from torch import Tensor, nn
 
 from nerf_lab import metrics
+from nerf_lab.device import render_chunk_for
 from nerf_lab.rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
 from nerf_lab.seeding import STEP_JITTER, derived_seed, run_seed
 from nerf_lab.visualize import save_depth_png, save_gif, save_png
@@ -112,7 +113,7 @@ class NeRFSystem(pl.LightningModule):
         loss_weights: Mapping[str, float] | None = None,
         micro_batch: int = 256,
         compile_fields: bool = False,
-        render_chunk: int = 1024,
+        render_chunk: int | str = "auto",
         output_dir: str | None = None,
         turntable_frames: int = 40,
         lpips_nets: tuple[str, ...] = ("alex", "vgg"),
@@ -134,7 +135,8 @@ class NeRFSystem(pl.LightningModule):
         self.register_buffer("background", None if background is None else torch.tensor(background, dtype=torch.float32),
                              persistent=False)
         self.loss_weights = dict(loss_weights or {"coarse": 1.0, "fine": 1.0})
-        self.micro_batch, self.render_chunk = int(micro_batch), int(render_chunk)
+        # rays per render chunk: "auto" is 1024 on the CPU and sized to free memory on a GPU (nerf_lab.device)
+        self.micro_batch, self.render_chunk = int(micro_batch), render_chunk if render_chunk == "auto" else int(render_chunk)
         self.compile_fields = bool(compile_fields)
         self.output_dir = Path(output_dir) if output_dir else None
         self.turntable_frames = turntable_frames
@@ -222,7 +224,8 @@ class NeRFSystem(pl.LightningModule):
             gt = batch["rgb"][rows]  # rows past n_gt (a distillation's novel rays) have no ground truth
             fine_sse = fine_sse + torch.sum((out["rgb"][: gt.shape[0]].detach().float() - gt) ** 2)
             gt_values += gt.numel()
-        if non_finite is None:
+        scaler = getattr(self.trainer.precision_plugin, "scaler", None)  # 16-mixed: fp16 gradients are scaled
+        if non_finite is None and scaler is None:  # (the scaler skips a non-finite step itself and lowers its scale)
             grads = [p.grad for p in self.parameters() if p.grad is not None]
             norm = torch.nn.utils.get_total_norm(grads) if grads else torch.zeros(())
             if not bool(torch.isfinite(norm)):
@@ -270,8 +273,9 @@ class NeRFSystem(pl.LightningModule):
     # ---------------------------------------------------------------- rendering
     def render_views(self, origins: Tensor, directions: Tensor) -> dict[str, Tensor]:
         """Render a whole image (..., 3) rays deterministically, in chunks; the coarse colour head is skipped."""
+        chunk = render_chunk_for(self.device, self.sampling.n_coarse + self.sampling.n_fine, self.render_chunk)
         return render_image(self.coarse_field, self.fine_field, origins, directions, self.sampling, self.background,
-                            chunk=self.render_chunk)
+                            chunk=chunk)
 
     def evaluation_spaces(self, rgb: Tensor, batch: Mapping[str, Tensor]) -> dict[str, tuple[Tensor, Tensor]]:
         """(render, target) per evaluation space. Without preprocessing: ``{"original": (rgb, batch rgb)}``;

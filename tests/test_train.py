@@ -63,7 +63,9 @@ def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
     assert glossy.model.field.use_viewdirs is True  # specular highlights are view-dependent
     assert glossy.data.near == 2.0 and glossy.data.far > 4.0
     assert glossy.settings_source == {"data.background": "scene", "data.near": "config", "data.far": "scene",
-                                      "model.field.use_viewdirs": "scene"}
+                                      "model.field.use_viewdirs": "scene", "trainer.precision": "device"}
+    assert glossy.trainer.precision == "bf16-mixed"  # on the CPU
+    assert derive_settings(compose_train(["trainer.precision=32-true"], tmp_path)).trainer.precision == "32-true"
     default = derive_settings(compose_train([], tmp_path))
     assert default.model.field.use_viewdirs is False and list(default.data.background) == [1.0, 1.0, 1.0]
     assert 2.5 < default.system.near < default.system.far < 5.5  # the system sees the derived values

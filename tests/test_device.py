@@ -1,0 +1,40 @@
+"""The device-dependent choices: the mixed precision a run takes and the rays per render chunk."""
+
+from __future__ import annotations
+
+import torch
+
+from nerf_lab import device
+from nerf_lab.device import auto_precision, render_chunk_for
+
+
+def fake_gpu(monkeypatch, bf16: bool, free_gib: float = 40.0) -> None:
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    monkeypatch.setattr(torch.cuda, "is_bf16_supported", lambda *a, **k: bf16)
+    monkeypatch.setattr(torch.cuda, "mem_get_info", lambda *a, **k: (int(free_gib * 2**30), int(80 * 2**30)))
+
+
+def test_the_cpu_takes_bf16_mixed(monkeypatch):
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    assert auto_precision("auto") == auto_precision("cpu") == auto_precision("gpu") == "bf16-mixed"
+
+
+def test_a_gpu_takes_bf16_where_it_has_it_else_fp16_with_a_scaler(monkeypatch):
+    fake_gpu(monkeypatch, bf16=True)
+    assert auto_precision("gpu") == auto_precision("auto") == "bf16-mixed"
+    fake_gpu(monkeypatch, bf16=False)
+    assert auto_precision("gpu") == auto_precision("cuda") == "16-mixed"
+    assert auto_precision("cpu") == "bf16-mixed"  # a CPU run on a GPU machine
+
+
+def test_render_chunks_follow_the_device(monkeypatch):
+    assert render_chunk_for(torch.device("cpu"), 64) == 1024
+    assert render_chunk_for(torch.device("cpu"), 64, 333) == 333  # a number is kept
+    fake_gpu(monkeypatch, bf16=True, free_gib=40.0)
+    big = render_chunk_for(torch.device("cuda", 0), 192)
+    expected = int(0.25 * 40 * 2**30 // (192 * device.RENDER_BYTES_PER_SAMPLE)) // 1024 * 1024
+    assert big == min(65536, expected) and big % 1024 == 0 and big > 1024
+    fake_gpu(monkeypatch, bf16=True, free_gib=0.01)
+    assert render_chunk_for(torch.device("cuda", 0), 192) == 1024  # never below the CPU chunk
+    fake_gpu(monkeypatch, bf16=True, free_gib=1000.0)
+    assert render_chunk_for(torch.device("cuda", 0), 2) == 65536  # capped
