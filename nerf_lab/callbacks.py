@@ -39,25 +39,63 @@ def reset_peak_rss() -> bool:
         return False
 
 
+def gather_objects(trainer, obj) -> list:
+    """``obj`` of every DDP process, in rank order, on every process (``all_gather_object``: a collective,
+    every rank must call it); ``[obj]`` in a single process."""
+    if int(getattr(trainer, "world_size", 1)) <= 1 or not (torch.distributed.is_available()
+                                                          and torch.distributed.is_initialized()):
+        return [obj]
+    gathered: list = [None] * torch.distributed.get_world_size()
+    torch.distributed.all_gather_object(gathered, obj)
+    return gathered
+
+
 class CostMeter(pl.Callback):
     """Measures train wall time (whole ``fit``, validation included), time inside training steps, steps,
     rays per second of step time, peak RSS, peak CUDA memory on a GPU, and render seconds per test image.
-    ``summary()`` returns them for ``metrics.json``."""
+    ``summary()`` returns them for ``metrics.json``.
+
+    Under DDP (W processes) each process measures itself, and at the end of fit (and again at the end of
+    the test pass, for the memory peaks) the processes' numbers are gathered onto every process: the summary
+    is the job's: ``rays_trained`` summed over the ranks, ``train_step_s`` / ``train_wall_s`` of the
+    slowest rank, ``rays_per_s`` the job's rays over that time, ``peak_rss_mb`` summed over the ranks (and
+    per rank in ``ranks``), ``peak_cuda_mb`` the largest GPU's; ``steps`` are optimiser steps, as in one
+    process. ``world_size`` says how many processes trained."""
 
     def __init__(self) -> None:
         self.fit_seconds = 0.0
         self.step_seconds = 0.0
         self.steps = 0
-        self.rays = 0
+        self.rays = 0  # the job's rays (all ranks), checkpointed: a resumed run's count goes on from it
+        self._rays_before = 0  # ... up to this fit (from a checkpoint)
+        self.rank_rays = 0  # this process's own rays in this fit
+        self.world_size = 1
+        self.ranks: list[dict] = []  # per rank, gathered under DDP
 
     def on_fit_start(self, trainer, pl_module) -> None:
         self._fit_start = time.perf_counter()
+        self.world_size = int(getattr(trainer, "world_size", 1) or 1)
+        self._rays_before, self.rank_rays = self.rays, 0
         if torch.cuda.is_available():
             torch.cuda.reset_peak_memory_stats()
 
     def on_fit_end(self, trainer, pl_module) -> None:
         self.fit_seconds += time.perf_counter() - self._fit_start
         self._fit_start = None
+        self._gather(trainer)
+
+    def on_test_end(self, trainer, pl_module) -> None:
+        self._gather(trainer)  # the memory peaks again, the test pass included
+
+    def _gather(self, trainer) -> None:
+        if self.world_size <= 1:
+            return
+        mine = {"rank": int(trainer.global_rank), "rays": self.rank_rays, "steps": self.steps,
+                "train_step_s": round(self.step_seconds, 3), "train_wall_s": round(self.fit_seconds, 3),
+                "peak_rss_mb": round(peak_rss_bytes() / 2**20, 1),
+                "peak_cuda_mb": round(torch.cuda.max_memory_allocated() / 2**20, 1) if torch.cuda.is_available() else None}
+        self.ranks = gather_objects(trainer, mine)
+        self.rays = self._rays_before + sum(r["rays"] for r in self.ranks)
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
         if pl_module.device.type == "cuda":
@@ -69,7 +107,9 @@ class CostMeter(pl.Callback):
             torch.cuda.synchronize()
         self.step_seconds += time.perf_counter() - self._step_start
         self.steps += 1
-        self.rays += int(batch["origins"].shape[0])
+        self.rank_rays += int(batch["origins"].shape[0])
+        # every rank trains an equal share (nerf_lab.data.datamodule.rank_share); summed exactly at fit end
+        self.rays = self._rays_before + self.rank_rays * self.world_size
 
     def on_validation_epoch_start(self, trainer, pl_module) -> None:
         if trainer.state.fn != "fit":
@@ -92,21 +132,33 @@ class CostMeter(pl.Callback):
         self.fit_seconds = state_dict["fit_seconds"]
         self.step_seconds = state_dict["step_seconds"]
         self.steps = state_dict["steps"]
-        self.rays = state_dict["rays"]
+        self.rays = self._rays_before = state_dict["rays"]
 
     def summary(self, pl_module: pl.LightningModule | None = None) -> dict:
         render = list(getattr(pl_module, "render_seconds", []) or [])
+        wall_s, step_s = self.fit_seconds, self.step_seconds
+        peak_rss = round(peak_rss_bytes() / 2**20, 1)
+        peak_cuda = round(torch.cuda.max_memory_allocated() / 2**20, 1) if torch.cuda.is_available() else None
+        if self.ranks:  # DDP: the job's
+            wall_s = max(r["train_wall_s"] for r in self.ranks)
+            step_s = max(r["train_step_s"] for r in self.ranks)
+            peak_rss = round(sum(r["peak_rss_mb"] for r in self.ranks), 1)
+            cuda = [r["peak_cuda_mb"] for r in self.ranks if r["peak_cuda_mb"] is not None]
+            peak_cuda = max(cuda) if cuda else None
         out = {
-            "train_wall_s": round(self.fit_seconds, 3),
-            "train_step_s": round(self.step_seconds, 3),
+            "train_wall_s": round(wall_s, 3),
+            "train_step_s": round(step_s, 3),
             "steps": self.steps,
             "rays_trained": self.rays,
-            "rays_per_s": round(self.rays / self.step_seconds, 1) if self.step_seconds > 0 else None,
+            "rays_per_s": round(self.rays / step_s, 1) if step_s > 0 else None,
             "skipped_steps": int(getattr(pl_module, "skipped_steps", 0) or 0),
-            "peak_rss_mb": round(peak_rss_bytes() / 2**20, 1),
-            "peak_cuda_mb": round(torch.cuda.max_memory_allocated() / 2**20, 1) if torch.cuda.is_available() else None,
+            "peak_rss_mb": peak_rss,
+            "peak_cuda_mb": peak_cuda,
             "render_s_per_image": round(sorted(render)[len(render) // 2], 4) if render else None,
+            "world_size": self.world_size,
         }
+        if self.ranks:
+            out["ranks"] = self.ranks
         if pl_module is not None and hasattr(pl_module, "parameter_count"):
             out["parameters"] = pl_module.parameter_count()
         from nerf_lab.machine import machine_info
@@ -145,6 +197,11 @@ class CollapseGuard(pl.Callback):
     collapse. Then it warns once with what to try, records the step, and with ``restart`` asks the run
     (``nerf_lab.run``) to start again from a fresh initialisation with the next seed, at most
     ``max_restarts`` times.
+
+    Under DDP (more than one process) it never restarts: it warns and records the collapse, and training
+    goes on. A restart moves the run dir's ``checkpoints/``, ``logs/`` and ``renders/`` aside and builds a
+    new trainer, which every process would do at once in the shared dir. (Every rank checks, on the same
+    weights, and comes to the same verdict.)
     """
 
     def __init__(self, check_every: int = 50, probe_rays: int = 512, min_step: int = 200, patience: int = 4,
@@ -221,14 +278,16 @@ class CollapseGuard(pl.Callback):
 
     def on_collapse(self, trainer, step: int) -> None:
         self.collapse_step = step
-        will_restart = self.restart and getattr(trainer, "collapse_restarts", 0) < self.max_restarts
+        distributed = int(getattr(trainer, "world_size", 1) or 1) > 1
+        will_restart = self.restart and getattr(trainer, "collapse_restarts", 0) < self.max_restarts and not distributed
         log.warning(
             "collapse detected at step %d: the foreground training rays render as the background "
             "(%.0f%% of them; fg opacity %.3f, fg PSNR %.2f dB, not improving). %s Things to try: "
             "data.precrop_steps (train on the image centre first), a lower model.lr, "
             "model.last_interval=far, another seed.", step, 100 * self.history[-1]["fg_background_share"],
             self.history[-1]["fg_opacity"], self.history[-1]["fg_psnr"],
-            "Restarting from a fresh initialisation with the next seed." if will_restart else "Training goes on.")
+            "Restarting from a fresh initialisation with the next seed." if will_restart else
+            "Training goes on (no restart under DDP)." if self.restart and distributed else "Training goes on.")
         if will_restart:
             self.restart_requested = True
             trainer.should_stop = True
@@ -244,7 +303,10 @@ class InterruptCheckpoint(pl.Callback):
 
     Lightning turns SIGTERM into an exception at the next batch boundary and SIGINT into KeyboardInterrupt;
     both reach ``on_exception``. SIGKILL cannot be caught: a killed run keeps its last periodic checkpoint
-    (``callbacks.model_checkpoint.every_n_train_steps``)."""
+    (``callbacks.model_checkpoint.every_n_train_steps``).
+
+    Under DDP only rank 0 saves and writes, without the barrier of ``trainer.save_checkpoint``: the other
+    ranks may not reach this hook, or not at the same step (the weights are the same on every rank)."""
 
     def __init__(self, filename: str = "last.ckpt") -> None:
         self.filename = filename
@@ -260,7 +322,12 @@ class InterruptCheckpoint(pl.Callback):
         directory = Path(checkpoint.dirpath) if checkpoint is not None and checkpoint.dirpath else \
             Path(trainer.default_root_dir) / "checkpoints"
         self.saved = directory / self.filename
-        trainer.save_checkpoint(self.saved)
+        if int(getattr(trainer, "world_size", 1) or 1) > 1:
+            if not trainer.is_global_zero:
+                return
+            trainer.strategy.save_checkpoint(trainer._checkpoint_connector.dump_checkpoint(), self.saved)
+        else:
+            trainer.save_checkpoint(self.saved)
         out = Path(trainer.default_root_dir)
         resume = f"python train.py ckpt_path={self.saved}"
         from nerf_lab.run import write_json

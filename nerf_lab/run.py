@@ -6,7 +6,9 @@ from __future__ import annotations
 import json
 import logging
 import os
+import sys
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -103,17 +105,47 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
+def launched_rank_zero() -> bool:
+    """Whether this process is rank 0 of its job as far as the environment says, before any trainer exists:
+    true for the process the user started (also after it launched DDP processes, which set ``LOCAL_RANK=0``
+    in it) and for a run without DDP; false for the other processes, which Lightning's launcher starts with
+    ``LOCAL_RANK`` (and a cluster's launcher with ``RANK``, ``NODE_RANK`` or ``SLURM_PROCID``) > 0."""
+    for key in ("RANK", "LOCAL_RANK", "NODE_RANK", "SLURM_PROCID"):
+        value = os.environ.get(key, "0")
+        if value.isdigit() and int(value) > 0:
+            return False
+    return True
+
+
 def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
-    """Fit and test one run. Returns (metrics written to metrics.json, the objects built)."""
+    """Fit and test one run. Returns (metrics written to metrics.json, the objects built).
+
+    Under DDP (``trainer=ddp``) every process runs this with the same config; only rank 0 writes the run
+    dir (the recipe, metrics.json; the callbacks and the system gate their own files), and the launching
+    process waits for the DDP processes it started before it returns (see :class:`DistributedJob`)."""
+    with DistributedJob() as job:
+        return _train(cfg, job)
+
+
+def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict[str, Any]]:
     from nerf_lab.callbacks import reset_peak_rss
     from nerf_lab.config_checks import check_config, check_data
 
     reset_peak_rss()  # this run's own peak, also in a multirun that shares the process
     with open_dict(cfg):
         cfg = derive_settings(cfg)
-    check_config(cfg)  # a bad value, checkpoint or output dir: one line before anything is built
+    rank_zero = launched_rank_zero()
+    if rank_zero:
+        check_config(cfg)  # a bad value, checkpoint or output dir: one line before anything is built
+    else:  # rank 0 has claimed the run dir (check_output_dir's lock) and writes it: the others only check
+        import copy
+
+        checked = copy.deepcopy(cfg)
+        with open_dict(checked):
+            checked.paths.output_dir = None
+        check_config(checked)
     recipe = Path(cfg.paths.output_dir) / ".hydra" / "config.yaml"
-    if recipe.is_file():  # the run's recipe holds the values actually used
+    if recipe.is_file() and rank_zero:  # the run's recipe holds the values actually used
         OmegaConf.save(cfg, recipe)
     if cfg.get("allocator") is not None:
         hydra.utils.call(cfg.allocator)
@@ -129,9 +161,12 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
             cfg.system.background = preprocess.forward(torch.tensor(list(cfg.system.background))).tolist()
     with open_dict(cfg):  # what identifies the training data, for a later run to compare (a student's teacher)
         cfg.data_fingerprint = datamodule.fingerprint
-    if recipe.is_file():
+    if recipe.is_file() and rank_zero:
         OmegaConf.save(cfg, recipe)
-    system, trainer, callbacks, restarts = fit_with_restarts(cfg, datamodule, recipe)
+    system, trainer, callbacks, restarts = fit_with_restarts(cfg, datamodule, recipe, job)
+    if trainer.world_size > 1 and trainer.is_global_zero and recipe.is_file():
+        # again: a DDP process started on a resumed run (train.py's ckpt_path) saves its unresolved recipe
+        OmegaConf.save(cfg, recipe)
     if system.stop_reason is not None:  # non-finite steps in a row: no test of weights that stopped learning
         raise stopped_run(system, trainer, callbacks, cfg)
     trainer.test(system, datamodule=datamodule, verbose=False)
@@ -187,12 +222,13 @@ def stopped_run(system, trainer, callbacks, cfg: DictConfig) -> "RunStopped":
     return RunStopped(message)
 
 
-def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path):
+def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "DistributedJob | None" = None):
     """Build the system, callbacks and trainer from ``cfg`` and fit. When the collapse guard asks for a
     restart, the collapsed attempt's ``checkpoints/``, ``logs/`` and ``renders/`` move to
     ``attempts/<k>/`` and everything is built again from a fresh initialisation with the next seed, as a
     run started with that seed would be (``cfg.seed`` and the saved recipe then hold the seed that made
-    the final weights). Returns (system, trainer, callbacks, the collapsed attempts)."""
+    the final weights); under DDP the guard does not restart (:class:`~nerf_lab.callbacks.CollapseGuard`).
+    Returns (system, trainer, callbacks, the collapsed attempts)."""
     out = Path(cfg.paths.output_dir)
     attempts: list[dict[str, Any]] = []
     ckpt_path = cfg.get("ckpt_path")
@@ -208,7 +244,12 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path):
         loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
         trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
         trainer.collapse_restarts = len(attempts)  # read by the guard: may it restart again?
-        trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
+        if trainer.world_size > 1:  # one line before any DDP process is started
+            check_distributed(trainer.world_size, datamodule, distillation)
+        if job is not None:
+            job.track(trainer)
+        with hydra_ddp_children():
+            trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
         guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
         if guard is None or not guard.restart_requested:
             return system, trainer, callbacks, attempts
@@ -227,6 +268,139 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path):
         if recipe.is_file():
             OmegaConf.save(cfg, recipe)
         log.warning("restart %d: seed %d", len(attempts), cfg.seed)
+
+
+def check_distributed(world_size: int, datamodule, distillation=None) -> None:
+    """What DDP with ``world_size`` processes needs of the run (``data.batch_size`` splits into equal
+    shares, ray batches, no distillation novel rays), as one :class:`~nerf_lab.errors.UserInputError`."""
+    novel = 0.0
+    if distillation is not None and distillation.novel_views > 0 and getattr(distillation.objective, "teacher_novel_rgb", True):
+        novel = distillation.novel_fraction
+    datamodule.check_world_size(world_size, novel_fraction=novel)
+
+
+#: What Lightning's DDP launcher sets in the environment of the process that starts the others.
+LAUNCHER_ENV = ("MASTER_ADDR", "MASTER_PORT", "NODE_RANK", "LOCAL_RANK", "WORLD_SIZE", "OMP_NUM_THREADS")
+
+
+class DistributedJob:
+    """One run's DDP processes, seen from the process that started them.
+
+    Lightning's launcher starts the other processes in the first ``trainer.fit`` and leaves ``LOCAL_RANK``,
+    ``MASTER_PORT`` and the rest in this process's environment, where a later trainer takes them for a
+    sign that its processes exist already; the process group stays initialised. That is right within a run
+    (the test pass uses the same processes) and wrong for the next job of a multirun, which shares this
+    process: so at the end of a run this waits for the processes it started (killing them when the run
+    failed here: they would wait in a collective for ever), destroys the process group and restores the
+    environment and torch's thread count as they were before the run. In the processes Lightning started,
+    and in a run without DDP, it does nothing."""
+
+    def __init__(self) -> None:
+        self.trainers: list = []
+
+    def __enter__(self) -> "DistributedJob":
+        import torch
+
+        self._env = {key: os.environ.get(key) for key in LAUNCHER_ENV}
+        self._threads = torch.get_num_threads()
+        return self
+
+    def track(self, trainer) -> None:
+        self.trainers.append(trainer)
+
+    def __exit__(self, kind, error, tb) -> None:
+        children = []
+        for trainer in self.trainers:
+            procs = getattr(trainer.strategy.launcher, "procs", None)
+            if procs:
+                children += procs
+                # Lightning's process observer watches this very list and, should a process end with an error
+                # status (or be ended here), kills this process: past the run's last collective it has done its
+                # job, and an empty list ends it
+                procs.clear()
+        if not children:
+            return
+        import torch
+
+        for proc in children:
+            if error is None:
+                try:
+                    proc.wait(timeout=600)
+                except Exception:  # noqa: BLE001 - a process that hangs is ended below
+                    pass
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+        if torch.distributed.is_available() and torch.distributed.is_initialized():
+            torch.distributed.destroy_process_group()
+        for key, value in self._env.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+        torch.set_num_threads(self._threads)
+        failed = [proc.returncode for proc in children if proc.returncode]
+        if error is None and failed:
+            log.warning("DDP processes ended with exit status %s", failed)
+
+
+def ddp_child_command(local_rank: int) -> tuple[list[str], str]:
+    """The command line (and working dir) of DDP process ``local_rank`` of this Hydra job, for Lightning's
+    launcher (:func:`hydra_ddp_children`).
+
+    Lightning's own (``_hydra_subprocess_cmd``) re-runs ``sys.argv`` with ``hydra.run.dir=<hydra.run.dir>``.
+    In a multirun that starts the whole sweep again (``-m seed=0,1``) in every DDP process, and
+    ``hydra.run.dir`` is not the job's dir (a fresh ``runs/<timestamp>``); in a job that a launcher plugin
+    runs in a worker (joblib), ``sys.argv`` is the worker's. This one is a single run of this job: the
+    script Hydra named the job after (else this project's ``train.py``), the job's config and overrides
+    (the swept values included; the sweep's and launcher's own ``hydra.*`` overrides left out), in the
+    job's output dir, with no ``.hydra/`` of its own (``hydra.output_subdir=null``) and its log in
+    ``train_ddp_process_<rank>.log``."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.utils import get_original_cwd
+
+    hc = HydraConfig.get()
+    main = sys.modules.get("__main__")
+    script, spec = getattr(main, "__file__", None), getattr(main, "__spec__", None)
+    if spec is not None and spec.name.rsplit(".", 1)[-1] == hc.job.name:
+        command = [sys.executable, "-m", spec.name]
+    elif script and Path(script).stem == hc.job.name:
+        command = [sys.executable, str(Path(script).resolve())]
+    else:
+        command = [sys.executable, str(Path(__file__).resolve().parents[1] / "train.py")]
+    for source in hc.runtime.config_sources:
+        if source.provider == "main":
+            where = source.path if source.schema == "file" else f"{source.schema}://{source.path}"
+            command.append(f"--config-path={where}")
+    command.append(f"--config-name={hc.job.config_name}")
+    dropped = {"hydra.mode", "hydra.run.dir", "hydra.job.name", "hydra.output_subdir", "hydra.job.num", "hydra.job.id",
+               "hydra/launcher", "hydra/sweeper"}
+    kept = [o for o in hc.overrides.hydra
+            if (key := o.split("=", 1)[0].lstrip("+~")) not in dropped
+            and not key.startswith(("hydra.sweep.", "hydra.launcher.", "hydra.sweeper."))]
+    out = str(hc.runtime.output_dir)
+    quoted = f"'{out}'" if "'" not in out else f'"{out}"'
+    command += [*hc.overrides.task, *kept, f"hydra.run.dir={quoted}", f"hydra.job.name=train_ddp_process_{local_rank}",
+                "hydra.output_subdir=null"]
+    return command, get_original_cwd()
+
+
+@contextmanager
+def hydra_ddp_children():
+    """Within it, Lightning's DDP launcher starts the DDP processes of a Hydra job with
+    :func:`ddp_child_command`."""
+    from lightning.pytorch.strategies.launchers import subprocess_script
+
+    original = getattr(subprocess_script, "_hydra_subprocess_cmd", None)
+    if original is None:  # another Lightning: its own command (wrong inside a multirun)
+        log.warning("lightning has no _hydra_subprocess_cmd: DDP processes get Lightning's own command line")
+        yield
+        return
+    subprocess_script._hydra_subprocess_cmd = ddp_child_command
+    try:
+        yield
+    finally:
+        subprocess_script._hydra_subprocess_cmd = original
 
 
 def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str, Any]:
@@ -257,6 +431,11 @@ def run_or_record_failure(cfg: DictConfig, in_multirun: bool) -> dict[str, Any] 
         metrics, _ = train(cfg)
         return metrics
     except Exception as err:  # noqa: BLE001 - a sweep records every kind of failure
+        if isinstance(err, RunStopped) and not launched_rank_zero():
+            # a DDP process: every rank stopped at the same step (the skip is collective) and rank 0 reports
+            # it; exiting with an error would make Lightning's launcher kill rank 0 before it has
+            log.info("DDP process stopped with rank 0: %s", err)
+            return None
         if not in_multirun:
             raise
         if isinstance(err, RunStopped):  # its metrics.json already says why

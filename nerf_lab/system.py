@@ -196,15 +196,22 @@ class NeRFSystem(pl.LightningModule):
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
         # this step's stratified jitter is a function of (seed, step): a resumed run draws the same
-        torch.manual_seed(derived_seed(run_seed(), STEP_JITTER, self.global_step + self.skipped_steps))
+        step = self.global_step + self.skipped_steps
+        torch.manual_seed(derived_seed(run_seed(), STEP_JITTER, step))
         optimizer = self.optimizers()
         optimizer.zero_grad(set_to_none=True)
         n_rays = batch["origins"].shape[0]
         step_rows = self._micro_batch_rows(batch)
+        rank, world_size = self._rank_and_world()
+        distributed = world_size > 1
+        if distributed:
+            self._draw_jitter_before_share(step, rank, n_rays, step_rows)
+        starts = list(range(0, n_rays, step_rows))
         logged: dict[str, Tensor] = {}
         fine_sse, gt_values = torch.zeros((), device=self.device), 0
         non_finite = None
-        for start in range(0, n_rays, step_rows):
+        last_pass = None  # under DDP: the last micro-batch, whose backward (the gradient all-reduce) waits for every rank
+        for k, start in enumerate(starts):
             rows = slice(start, min(start + step_rows, n_rays))
             share = (rows.stop - rows.start) / n_rays
             out = render_rays(self.coarse_field, self.fine_field, batch["origins"][rows], batch["directions"][rows],
@@ -218,14 +225,27 @@ class NeRFSystem(pl.LightningModule):
             if not bool(torch.isfinite(total)):
                 non_finite = "loss " + ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in terms.items())
                 break
-            self.manual_backward(total * share)
-            for name, value in terms.items():
-                logged[name] = logged.get(name, 0.0) + value.detach() * share
-            gt = batch["rgb"][rows]  # rows past n_gt (a distillation's novel rays) have no ground truth
-            fine_sse = fine_sse + torch.sum((out["rgb"][: gt.shape[0]].detach().float() - gt) ** 2)
-            gt_values += gt.numel()
+            if distributed and k == len(starts) - 1:
+                last_pass = (rows, share, out, terms, total)
+                break
+            with self._local_gradients(distributed):  # DDP all-reduces once, in the last micro-batch's backward
+                self.manual_backward(total * share)
+            fine_sse, gt_values = self._count_pass(batch, rows, share, out, terms, logged, fine_sse, gt_values)
+        if distributed:
+            # every rank skips, or none does: a rank that skipped the gradient all-reduce (the last backward)
+            # would leave the others waiting in it, and their weights would part from its own
+            if non_finite is None and last_pass is not None:
+                rows, share, out, last_terms, _ = last_pass
+                fine_sse, gt_values = self._count_pass(batch, rows, share, out, last_terms, logged, fine_sse, gt_values)
+            ok, fine_sse, gt_values, logged = self._reduce_step(non_finite is None, fine_sse, gt_values, logged, list(terms))
+            if not ok:
+                non_finite = non_finite or "loss on another DDP process"
+            elif last_pass is not None:
+                _, share, _, _, total = last_pass
+                self.manual_backward(total * share)
         scaler = getattr(self.trainer.precision_plugin, "scaler", None)  # 16-mixed: fp16 gradients are scaled
         if non_finite is None and scaler is None:  # (the scaler skips a non-finite step itself and lowers its scale)
+            # under DDP the gradients are the all-reduced ones, the same on every rank: so is this decision
             grads = [p.grad for p in self.parameters() if p.grad is not None]
             norm = torch.nn.utils.get_total_norm(grads) if grads else torch.zeros(())
             if not bool(torch.isfinite(norm)):
@@ -245,6 +265,62 @@ class NeRFSystem(pl.LightningModule):
         if gt_values:
             self.recent_train_mse = [*self.recent_train_mse[-49:], float(fine_sse) / gt_values]
             self.log("train/psnr", -10.0 * torch.log10((fine_sse / gt_values).clamp_min(1e-10)), prog_bar=True)
+
+    @staticmethod
+    def _count_pass(batch, rows: slice, share: float, out, terms, logged: dict, fine_sse: Tensor, gt_values: int):
+        """Add one micro-batch's loss terms to ``logged`` and its fine-pass squared error to the step's."""
+        for name, value in terms.items():
+            logged[name] = logged.get(name, 0.0) + value.detach() * share
+        gt = batch["rgb"][rows]  # rows past n_gt (a distillation's novel rays) have no ground truth
+        fine_sse = fine_sse + torch.sum((out["rgb"][: gt.shape[0]].detach().float() - gt) ** 2)
+        return fine_sse, gt_values + gt.numel()
+
+    # ---------------------------------------------------------------- DDP
+    def _rank_and_world(self) -> tuple[int, int]:
+        trainer = self._trainer
+        if trainer is None:
+            return 0, 1
+        return int(trainer.global_rank), int(trainer.world_size)
+
+    def _reduce_step(self, ok: bool, fine_sse: Tensor, gt_values: int, logged: dict[str, Tensor], names: list[str]):
+        """The step's one all-reduce under DDP (a collective: every rank calls it, with the same ``names``):
+        whether every rank's loss is finite, and the job's loss terms and fine-pass squared error, which are
+        the one-process numbers (the ranks' shares are equal). Returns (all finite, sse, values, logged)."""
+        world_size = self.trainer.world_size
+        as_double = lambda x: torch.as_tensor(x, device=self.device).detach().to(torch.float64).reshape(())  # noqa: E731
+        values = torch.stack([as_double(1.0 if ok else 0.0), as_double(fine_sse), as_double(float(gt_values)),
+                              *[as_double(logged.get(name, 0.0)) for name in names]])
+        torch.distributed.all_reduce(values)
+        if int(round(float(values[0]))) != world_size:
+            return False, fine_sse, gt_values, logged
+        logged = {name: (values[3 + i] / world_size).float() for i, name in enumerate(names)}
+        return True, values[1].float(), int(round(float(values[2]))), logged
+
+    def _local_gradients(self, distributed: bool):
+        """Under DDP, accumulate this backward's gradients locally (``no_sync``); else nothing."""
+        import contextlib
+
+        model = self.trainer.strategy.model if distributed else None
+        return model.no_sync() if hasattr(model, "no_sync") else contextlib.nullcontext()
+
+    def _draw_jitter_before_share(self, step: int, rank: int, n_rays: int, step_rows: int) -> None:
+        """Make this rank's stratified and importance-sample jitter what one process draws for these rays.
+
+        One process draws the jitter of a step's micro-batches one after another from the step's seed;
+        rank ``r`` holds rows ``r * n_rays`` on of the global batch. When its share is whole micro-batches
+        it draws (and drops) the jitter of the rows before it, micro-batch by micro-batch with the shapes
+        :func:`nerf_lab.rendering.render_rays` draws (coarse ``(rows, n_coarse)``, then fine ``(rows,
+        n_fine)``): its rays then get the one-process jitter, and DDP trains the one-process update. A share
+        that is not whole micro-batches cannot line up; its rank then draws from a seed of its own (rank 0
+        keeps the step's), so that the ranks' jitter does not repeat."""
+        if n_rays % step_rows:
+            if rank:
+                torch.manual_seed(derived_seed(run_seed(), STEP_JITTER, step, rank))
+            return
+        for _ in range(rank * n_rays // step_rows):
+            torch.rand(step_rows, self.sampling.n_coarse, device=self.device)
+            if self.fine_field is not None and self.sampling.n_fine > 0:
+                torch.rand(step_rows, self.sampling.n_fine, device=self.device)
 
     def skip_step(self, optimizer, why: str) -> None:
         """Leave the parameters and the optimiser's state as they are for this batch; count it, and stop the
@@ -293,7 +369,8 @@ class NeRFSystem(pl.LightningModule):
         out = self.render_views(batch["origins"], batch["directions"])
         pred, target = next(iter(self.evaluation_spaces(out["rgb"], batch).values()))
         self.log("val/psnr", metrics.psnr(pred, target), prog_bar=True, batch_size=1)
-        if batch_idx == 0 and self.output_dir is not None and not self.trainer.sanity_checking:
+        if batch_idx == 0 and self.output_dir is not None and not self.trainer.sanity_checking \
+                and self.trainer.is_global_zero:  # under DDP every rank renders the same: one writes it
             save_png(self.output_dir / "renders" / "val" / f"step{self.global_step:06d}.png",
                      torch.cat([pred, target], dim=1))
 
@@ -316,6 +393,8 @@ class NeRFSystem(pl.LightningModule):
                 self.metric_notes[f"lpips_{net}"] = {"available": True, "weights": weight_source(net, self.lpips_weights.get(net))}
 
     def test_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
+        if batch.get("padding"):  # a DDP rank with no test view of its own (nerf_lab.data.datamodule.ViewShare)
+            return
         start = time.perf_counter()
         out = self.render_views(batch["origins"], batch["directions"])
         self.render_seconds.append(time.perf_counter() - start)
@@ -348,28 +427,55 @@ class NeRFSystem(pl.LightningModule):
         return record
 
     def on_test_epoch_end(self) -> None:
+        """Write each tested view's renders (rgb, depth, opacity, gt) and the turntable. Under DDP the ranks
+        tested disjoint views: their records (and render times, depth extents) are gathered here onto every
+        rank, sorted by view as one process has them, each rank writes the renders of its own views (no two
+        write one file) with the depth range of all views, and rank 0 alone the turntable."""
+        from nerf_lab.callbacks import gather_objects
+
+        extent = self._depth_extent(self._test_renders)
+        mine = list(self.test_records)
+        if self._rank_and_world()[1] > 1:
+            shares = gather_objects(self.trainer, {"records": mine, "render_seconds": self.render_seconds,
+                                                   "extent": extent})
+            self.test_records = sorted((r for share in shares for r in share["records"]), key=lambda r: r["view"])
+            self.render_seconds = [t for share in shares for t in share["render_seconds"]]
+            extents = [share["extent"] for share in shares if share["extent"] is not None]
+            extent = (min(lo for lo, _ in extents), max(hi for _, hi in extents)) if extents else None
+        depth_range = self._display_range(extent)
+        self.depth_range = depth_range
         if self.output_dir is None:
+            self._test_renders = []
             return
         renders = self.output_dir / "renders" / "test"
-        depth_range = self.depth_display_range(self._test_renders)
-        for record, out in zip(self.test_records, self._test_renders):
+        for record, out in zip(mine, self._test_renders):
             stem = f"r_{record['view']}"
             save_png(renders / f"{stem}_rgb.png", out["rgb"])
             save_depth_png(renders / f"{stem}_depth.png", out["depth"], out["opacity"], depth_range)
             save_png(renders / f"{stem}_opacity.png", out["opacity"])
             save_png(renders / f"{stem}_gt.png", out["gt"])  # the image it was scored against, for reports
-        self.depth_range = depth_range
         self._test_renders = []
         datamodule = getattr(self.trainer, "datamodule", None)
-        if self.turntable_frames and datamodule is not None and hasattr(datamodule, "turntable_poses"):
+        if self.turntable_frames and datamodule is not None and hasattr(datamodule, "turntable_poses") \
+                and self.trainer.is_global_zero:
             self.write_turntable(datamodule, self.output_dir / "turntable.gif", depth_range)
 
     def depth_display_range(self, renders: list[Mapping[str, Tensor]]) -> tuple[float, float]:
         """The depth range the colour map spans: min/max of rendered depth where opacity > 0.5 (else near/far)."""
+        return self._display_range(self._depth_extent(renders))
+
+    @staticmethod
+    def _depth_extent(renders: list[Mapping[str, Tensor]]) -> tuple[float, float] | None:
+        """(min, max) of rendered depth where opacity > 0.5 over ``renders``; None where there is none."""
         depths = torch.cat([r["depth"][r["opacity"] > 0.5] for r in renders]) if renders else torch.empty(0)
         if depths.numel() == 0:
+            return None
+        return float(depths.min()), float(depths.max())
+
+    def _display_range(self, extent: tuple[float, float] | None) -> tuple[float, float]:
+        if extent is None:
             return (self.sampling.near, self.sampling.far)
-        lo, hi = float(depths.min()), float(depths.max())
+        lo, hi = extent
         return (lo, hi if hi > lo else lo + 1e-3)
 
     def write_turntable(self, datamodule, path: Path, depth_range: tuple[float, float]) -> None:

@@ -149,13 +149,23 @@ class RayBatchSampler(torch.utils.data.Sampler):
 
     The batch of step ``s`` is a function of (run seed, ``s``) alone: each ``iter`` starts at the step
     ``step_source()`` says has been reached (the trainer's batches so far; ``start_step`` without one), so a
-    run resumed from a checkpoint draws what the uninterrupted run would have, and does not crop again."""
+    run resumed from a checkpoint draws what the uninterrupted run would have, and does not crop again.
+
+    Under DDP (``world_size`` processes) ``batch_size`` is the global batch: each step's batch is drawn as
+    in one process and this process (``rank``) yields only its share, rows ``rank * k`` to
+    ``(rank + 1) * k`` of it (:func:`rank_share`, ``k = batch_size / world_size``): the shares of a step
+    are disjoint and together are the one-process batch."""
 
     def __init__(self, n_rays: int, batch_size: int, precrop: Tensor | None = None, precrop_steps: int = 0,
-                 start_step: int = 0, step_source: Callable[[], int] | None = None) -> None:
+                 start_step: int = 0, step_source: Callable[[], int] | None = None, rank: int = 0,
+                 world_size: int = 1) -> None:
+        check_batch_split(batch_size, world_size)
+        if not 0 <= rank < world_size:
+            raise ValueError(f"rank {rank} is not one of the {world_size} processes")
         self.n_rays, self.batch_size = n_rays, batch_size
         self.precrop, self.precrop_steps, self.step = precrop, precrop_steps, start_step
         self.step_source = step_source
+        self.rank, self.world_size = rank, world_size
         self._order: tuple[int, int, Tensor] | None = None  # (seed, pass, permutation)
 
     def __len__(self) -> int:
@@ -182,7 +192,48 @@ class RayBatchSampler(torch.utils.data.Sampler):
         seed = run_seed()
         for _ in range(len(self)):
             step, self.step = self.step, self.step + 1  # counted when handed out: an abandoned iter resumes after it
-            yield self.batch(seed, step)
+            yield rank_share(self.batch(seed, step), self.rank, self.world_size)
+
+
+def check_batch_split(batch_size: int, world_size: int) -> None:
+    """``data.batch_size`` (the global rays per step) must split into ``world_size`` equal shares: DDP
+    averages the processes' gradients, which is the one-process gradient only when the shares are equal."""
+    if world_size > 1 and batch_size % world_size:
+        from nerf_lab.errors import UserInputError
+
+        lower = batch_size // world_size * world_size
+        use = f"{lower} or {lower + world_size}" if lower else f"{world_size}"
+        raise UserInputError(f"data.batch_size={batch_size}: expected a multiple of the {world_size} DDP processes "
+                             f"(trainer.devices x trainer.num_nodes), as every process trains an equal share of each "
+                             f"step's batch; use {use}")
+
+
+def rank_share(batch: list[int], rank: int, world_size: int) -> list[int]:
+    """Process ``rank``'s share of a global batch: its ``rank``-th of ``world_size`` equal, contiguous slices."""
+    if world_size == 1:
+        return batch
+    k = len(batch) // world_size
+    return batch[rank * k:(rank + 1) * k]
+
+
+class ViewShare(Dataset):
+    """A process's share of a split's views under DDP: views ``rank``, ``rank + W``, ... of ``views``. A
+    process with none of its own (fewer views than processes) gets view 0 marked ``padding``, which
+    ``NeRFSystem.test_step`` skips: every process then runs the test loop, whose end gathers the records."""
+
+    def __init__(self, views: Dataset, rank: int, world_size: int) -> None:
+        self.views = views
+        self.indices = list(range(rank, len(views), world_size))
+        self.padding = not self.indices
+        if self.padding:
+            self.indices = [0]
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, k: int) -> dict:
+        item = self.views[self.indices[k]]
+        return {**item, "padding": True} if self.padding else item
 
 
 def _unbatched(batch):
@@ -347,19 +398,56 @@ class NeRFDataModule(pl.LightningDataModule):
         n, height, width, _ = images.shape
         precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
         trainer = getattr(self, "trainer", None)
+        rank, world_size = self._rank_and_world()
+        self.check_world_size(world_size)
         sampler = RayBatchSampler(len(dataset), self.batch_size, precrop, self.precrop_steps,
-                                  step_source=(lambda: batches_trained(trainer)) if trainer is not None else None)
+                                  step_source=(lambda: batches_trained(trainer)) if trainer is not None else None,
+                                  rank=rank, world_size=world_size)
         return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
+
+    def _rank_and_world(self) -> tuple[int, int]:
+        """(global rank, world size) of the trainer this data module serves; (0, 1) without one."""
+        trainer = getattr(self, "trainer", None)
+        if trainer is None:
+            return 0, 1
+        return int(trainer.global_rank), int(trainer.world_size)
+
+    def check_world_size(self, world_size: int, novel_fraction: float | None = None) -> None:
+        """What training with ``world_size`` DDP processes needs of the data (one line, a
+        :class:`~nerf_lab.errors.UserInputError`): ``data.batch_size`` splits into equal shares, ray batches
+        (every process would draw the same patches: their draws are not shared out), no distillation
+        novel rays (each process would draw the same ones from its generator; ``novel_fraction``: the
+        share a distillation will set, before it has)."""
+        if world_size <= 1:
+            return
+        from nerf_lab.errors import UserInputError
+
+        novel_fraction = self.novel_fraction if novel_fraction is None else novel_fraction
+
+        if self.batch_mode != "rays":
+            raise UserInputError(f"data.batch_mode={self.batch_mode} is not supported with {world_size} DDP processes "
+                                 "(each would draw the same patches); use data.batch_mode=rays or trainer.devices=1")
+        if novel_fraction > 0:
+            raise UserInputError(f"distill.novel_fraction={novel_fraction:g} is not supported with {world_size} "
+                                 "DDP processes (each would draw the same novel rays); use distill.novel_fraction=0 "
+                                 "or trainer.devices=1")
+        check_batch_split(self.batch_size, world_size)
 
     def _image_loader(self, split: str) -> DataLoader:
         return DataLoader(ImageViews(self.splits[split], self.enhanced.get(split)), batch_size=None,
                           collate_fn=_unbatched)
 
     def val_dataloader(self) -> DataLoader:
-        return self._image_loader("val")
+        return self._image_loader("val")  # under DDP every process validates every view (the same numbers)
 
     def test_dataloader(self) -> DataLoader:
-        return self._image_loader("test")
+        """The test views; under DDP this process's share of them (:class:`ViewShare`): the processes test
+        disjoint views and ``NeRFSystem.on_test_epoch_end`` gathers the records."""
+        rank, world_size = self._rank_and_world()
+        views = ImageViews(self.splits["test"], self.enhanced.get("test"))
+        if world_size > 1:
+            views = ViewShare(views, rank, world_size)
+        return DataLoader(views, batch_size=None, collate_fn=_unbatched)
 
     def turntable_poses(self, n_frames: int) -> Tensor:
         """An orbit at the test cameras' mean distance and elevation around the origin. (n_frames, 4, 4)."""
