@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
@@ -10,6 +12,11 @@ from omegaconf import DictConfig, OmegaConf
 from nerf_lab.resolvers import register_resolvers
 
 register_resolvers()
+
+
+def process_rank() -> int:
+    """This process's global rank in a DDP job (Lightning's children, torchrun or SLURM tasks); 0 alone."""
+    return int(os.environ.get("RANK") or os.environ.get("SLURM_PROCID") or os.environ.get("LOCAL_RANK") or 0)
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
@@ -23,7 +30,8 @@ def main(cfg: DictConfig) -> float | None:
         share_threads(cfg)  # a job of a parallel sweep takes its share of the cores, not all of them
         if cfg.get("ckpt_path"):
             cfg = resume_config(cfg, list(hydra_cfg.overrides.task))
-            OmegaConf.save(cfg, f"{hydra_cfg.runtime.output_dir}/.hydra/config.yaml")
+            if process_rank() == 0:  # a DDP job's other processes share rank 0's run dir and recipe
+                OmegaConf.save(cfg, f"{hydra_cfg.runtime.output_dir}/.hydra/config.yaml")
         metrics = run_or_record_failure(cfg, in_multirun=hydra_cfg.mode == RunMode.MULTIRUN)
     # the value a Hydra sweeper optimises
     return None if metrics is None else metrics["quality"]["test"].get("psnr")
