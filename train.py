@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import os
-
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
@@ -14,23 +12,18 @@ from nerf_lab.resolvers import register_resolvers
 register_resolvers()
 
 
-def process_rank() -> int:
-    """This process's global rank in a DDP job (Lightning's children, torchrun or SLURM tasks); 0 alone."""
-    return int(os.environ.get("RANK") or os.environ.get("SLURM_PROCID") or os.environ.get("LOCAL_RANK") or 0)
-
-
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
     from nerf_lab.cli import exit_on_user_error
     from nerf_lab.launchers import share_threads
-    from nerf_lab.run import resume_config, run_or_record_failure
+    from nerf_lab.run import launched_rank_zero, resume_config, run_or_record_failure
 
     hydra_cfg = HydraConfig.get()
     with exit_on_user_error():
         share_threads(cfg)  # a job of a parallel sweep takes its share of the cores, not all of them
         if cfg.get("ckpt_path"):
             cfg = resume_config(cfg, list(hydra_cfg.overrides.task))
-            if process_rank() == 0:  # a DDP job's other processes share rank 0's run dir and recipe
+            if launched_rank_zero():  # a DDP job's other processes share rank 0's run dir and recipe
                 OmegaConf.save(cfg, f"{hydra_cfg.runtime.output_dir}/.hydra/config.yaml")
         metrics = run_or_record_failure(cfg, in_multirun=hydra_cfg.mode == RunMode.MULTIRUN)
     # the value a Hydra sweeper optimises
