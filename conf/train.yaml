@@ -35,15 +35,19 @@ allocator:
   mmap_threshold_mb: 32
   trim_threshold_mb: 1024
 
+# Adam; a model may set its own betas, epsilon and weight decay (model=hashgrid does, as Instant-NGP)
 optimizer:
-  _target_: torch.optim.Adam
+  _target_: nerf_lab.optim.adam
   _partial_: true
   lr: ${model.lr}
+  betas: [0.9, "${oc.select:model.adam_beta2,0.999}"]
+  eps: ${oc.select:model.adam_eps,1.0e-8}
+  weight_decay: ${oc.select:model.weight_decay,0.0}
 
 system:
   _target_: nerf_lab.system.NeRFSystem
   coarse_field: ${model.coarse_field}
-  fine_field: ${model.field}
+  fine_field: ${model.fine_field}   # null: a coarse-only model (model=hashgrid)
   loss: ${loss}
   optimizer: ${optimizer}
   scheduler: ${scheduler}
@@ -73,3 +77,15 @@ system:
   # a step with a non-finite loss or gradient is skipped (counted in cost.skipped_steps); this many in a
   # row stop the run, keeping the last good checkpoint (README: Troubleshooting)
   max_skipped_in_row: 25
+  # model.occupancy=true: samples in the empty cells of an occupancy grid over the scene's box are not
+  # evaluated, in training and rendering (nerf_lab/occupancy.py, README: Accuracy per second)
+  occupancy: ${model.occupancy}
+  occupancy_grid:
+    _target_: nerf_lab.occupancy.OccupancyGrid
+    _partial_: true
+    aabb: ${model.aabb}
+    resolution: 64
+    update_every: 16
+    warmup_steps: 256
+    decay: 0.95
+    threshold: 0.01

@@ -6,6 +6,8 @@
 In one command it measures, each case in a fresh process (so each peak RSS is its own):
 
 * the float32 and bfloat16 matmul throughput at the MLP's shapes;
+* field evaluations per ray (``samples/ray``): fewer than the samples drawn in the occupancy cases
+  (``fast_occupancy``, ``hashgrid``), whose grid keeps a fixed ball about the origin that the rays aim through;
 * the training step (forward + backward + Adam, micro-batched exactly as ``NeRFSystem`` trains) in rays/s,
   and as a fraction of the matmul-bound limit: (matmul GFLOP/s) / (matmul FLOPs per ray, counted by
   ``torch.utils.flop_counter`` on the case's model), in float32 and bf16 autocast;
@@ -57,13 +59,22 @@ class Case:
     batch: int = 1024
     micro_batch: int = 128
     render_chunk: int = 1024
+    field: str = "mlp"  # mlp (NeRFField, coarse + fine) or hashgrid (HashGridField, one field)
+    occupancy: bool = False  # skip empty space with a grid occupied only within OCCUPIED_RADIUS of the origin
 
+
+#: The bench's occupancy cases keep the samples within this radius of the origin (the rays aim through it):
+#: a fixed sparsity standing for a trained grid's (on the bench's rays, ~1/4 of the samples in [2, 6]).
+OCCUPIED_RADIUS = 0.5
 
 CASES = {
     "paper": Case("paper 8x256, 64+128", 8, 256, (4,), 10, 4, True, 64, 128),
     "paper64": Case("paper 8x256, 64+64", 8, 256, (4,), 10, 4, True, 64, 64),
     "small": Case("small 2x128, 32+32", 2, 128, (), 10, 4, True, 32, 32, micro_batch=256),
     "fast": Case("3x128, 32+32 (the fast preset's fine field)", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256),
+    "fast_occupancy": Case("fast + occupancy grid", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256, occupancy=True),
+    "hashgrid": Case("hash grid (model=hashgrid), 128 + occupancy", 1, 64, (), 0, 0, True, 128, 0, micro_batch=256,
+                     field="hashgrid", occupancy=True),
 }
 
 
@@ -102,11 +113,30 @@ def linear_relu_ms(m: int, k: int, n: int, dtype: torch.dtype, fused: bool, repe
 
 
 def _fields(case: Case, device: str = "cpu", fused: bool = True):
-    from nerf_lab.fields import NeRFField
+    """(coarse, fine or None) as the case trains them; the hash grid as conf/model/hashgrid.yaml builds it."""
+    from nerf_lab.fields import HashGridField, NeRFField
 
+    if case.field == "hashgrid":
+        return HashGridField(aabb=(-2, -2, -2, 2, 2, 2), log2_table_size=17, max_resolution=512,
+                             fuse_linear_relu=fused).to(device), None
     make = lambda: NeRFField(case.depth, case.width, case.skips, case.pos_freqs, case.dir_freqs, case.use_viewdirs,  # noqa: E731
                              fuse_linear_relu=fused)
     return make().to(device), make().to(device)
+
+
+def _occupancy(case: Case, device: str = "cpu"):
+    """The case's occupancy grid: cells within OCCUPIED_RADIUS of the origin occupied, skipping on; or None."""
+    if not case.occupancy:
+        return None
+    from nerf_lab.occupancy import OccupancyGrid
+
+    grid = OccupancyGrid(aabb=(-2, -2, -2, 2, 2, 2), resolution=64, step_size=4.0 / case.n_coarse).to(device)
+    r = grid.resolution
+    axis = (torch.arange(r, device=device) + 0.5) / r * 4 - 2
+    centres = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), dim=-1).reshape(-1, 3)
+    grid.occupied.copy_(centres.norm(dim=-1) < OCCUPIED_RADIUS)
+    grid.skipping.fill_(True)
+    return grid
 
 
 def _rays(n: int, seed: int = 0, device: str = "cpu") -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -126,25 +156,32 @@ def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: s
 
     torch.manual_seed(0)
     coarse, fine = _fields(case, device, fused)
+    fields = [f for f in (coarse, fine) if f is not None]
     if compiled:
-        coarse.compile()
-        fine.compile()
-    optimizer = torch.optim.Adam([*coarse.parameters(), *fine.parameters()], lr=1e-4)
+        for f in fields:
+            f.compile()
+    optimizer = torch.optim.Adam([p for f in fields for p in f.parameters()], lr=1e-4)
     sampling = RaySamplingConfig(case.n_coarse, case.n_fine, 2.0, 6.0)
+    occupancy = _occupancy(case, device)
     origins, dirs, target = _rays(case.batch, device=device)
     loss_fn, background = MSELoss(), torch.ones(3, device=device)
+    counted = {"samples": 0, "rays": 0}
 
     def step(n_rays: int = case.batch) -> None:
         optimizer.zero_grad(set_to_none=True)
         for start in range(0, n_rays, case.micro_batch):
             rows = slice(start, min(start + case.micro_batch, n_rays))
             with _autocast(device, precision):
-                out = render_rays(coarse, fine, origins[rows], dirs[rows], sampling, background, perturb=True)
+                out = render_rays(coarse, fine, origins[rows], dirs[rows], sampling, background, perturb=True,
+                                  occupancy=occupancy)
                 loss = loss_fn(out["rgb"], target[rows]) + loss_fn(out["rgb_coarse"], target[rows])
             (loss * (rows.stop - rows.start) / n_rays).backward()
+            counted["samples"] += int(out["samples"])
+            counted["rays"] += rows.stop - rows.start
         optimizer.step()
 
-    return step, (coarse, fine, sampling)
+    step.counted = counted
+    return step, (coarse, fine, sampling, occupancy)
 
 
 def matmul_flops_per_ray(case: Case) -> float:
@@ -198,7 +235,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     if allocator:
         keep_freed_memory()
     torch.manual_seed(0)
-    step, (coarse, fine, sampling) = _train_step_fn(case, precision, compiled, device, fused)
+    step, (coarse, fine, sampling, occupancy) = _train_step_fn(case, precision, compiled, device, fused)
     warm_start = time.perf_counter()
     step()
     step()
@@ -209,13 +246,16 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     side = 100
     origins, dirs, _ = _rays(side * side, device=device)
     background = torch.ones(3, device=device)
-    render_fn = lambda o, d: render_image(coarse, fine, o, d, sampling, background, chunk=case.render_chunk)  # noqa: E731
+    render_fn = lambda o, d: render_image(coarse, fine, o, d, sampling, background, chunk=case.render_chunk,  # noqa: E731
+                                          occupancy=occupancy)
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats(device)
     separate = device.startswith("cuda") or reset_peak_rss()
     with _autocast(device, precision):
         render = _median_time(lambda: render_fn(origins, dirs), max(1, steps // 2), device=device)
+        samples_per_ray = step.counted["samples"] / max(1, step.counted["rays"])
         result = {"train_rays_per_s": case.batch / seconds, "train_step_s": seconds, "warmup_s": warmup_s,
+                  "samples_per_ray": samples_per_ray,
                   "train_peak_mb": train_peak,
                   "render_rays_per_s": side * side / render, "render_100_s": render,
                   "render_800_s": render * 64, "render_800_measured": False}
@@ -259,8 +299,7 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
     shapes = {}
     for key in cases:
         case = CASES[key]
-        rows = case.micro_batch * (case.n_coarse + case.n_fine)  # a fine-pass activation matrix
-        shapes[f"{rows}x{case.width}x{case.width}"] = (rows, case.width, case.width)
+        shapes[_shape(case)] = (case.micro_batch * (case.n_coarse + case.n_fine), case.width, case.width)
     dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
     matmul = {name: {key: matmul_gflops(*shape, dtype, device=device) for key, dtype in dtypes.items()}
               for name, shape in shapes.items()}
@@ -279,7 +318,7 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
         if key not in flops_per_ray:  # the same for both precisions
             flops_per_ray[key] = matmul_flops_per_ray(case)
         flops = flops_per_ray[key]
-        shape = f"{case.micro_batch * (case.n_coarse + case.n_fine)}x{case.width}x{case.width}"
+        shape = _shape(case)
         bound = matmul[shape][precision] * 1e9 / flops
         share = measured["matmul_share"]
         in_step = flops * case.batch / (share * measured["train_step_s"]) / 1e9 if share else None
@@ -292,6 +331,11 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
     return report
 
 
+def _shape(case: Case) -> str:
+    """The case's fine-pass activation matrix (m×k×n) that its matmul bound is measured at."""
+    return f"{case.micro_batch * (case.n_coarse + case.n_fine)}x{case.width}x{case.width}"
+
+
 def markdown(report: Report) -> str:
     m = report.machine
     where = m["gpu"] if m.get("gpu") else f"{m['threads']} threads, {m['cpu']}"
@@ -302,15 +346,17 @@ def markdown(report: Report) -> str:
              "bf16 ms: nn.Linear / fused |", "|---|---:|---:|---:|---:|"]
     lines += [f"| {shape} | {v['fp32']:.0f} | {v['bf16']:.0f} | {v['fp32_layer_ms']:.2f} / {v['fp32_fused_layer_ms']:.2f} | "
               f"{v['bf16_layer_ms']:.2f} / {v['bf16_fused_layer_ms']:.2f} |" for shape, v in report.matmul_gflops.items()]
-    lines += ["", "| case | precision | MFLOP/ray | train rays/s | bound rays/s | of bound | matmul share of step | "
-              "GEMM GFLOP/s in step | train MB | render rays/s | s / 100² image | s / 800² image | render MB |",
-              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines += ["", "| case | precision | samples/ray | MFLOP/ray | train rays/s | bound rays/s | of bound | "
+              "matmul share of step | GEMM GFLOP/s in step | train MB | render rays/s | s / 100² image | "
+              "s / 800² image | render MB |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in report.rows:
         big = f"{r['render_800_s']:.1f}" + ("" if r["render_800_measured"] else " (est.)")
         precision = r["precision"] + (" compiled" if r.get("compiled") else "")
         share = "—" if r.get("matmul_share") is None else f"{r['matmul_share']:.0%}"
         in_step = "—" if r.get("matmul_gflops_in_step") is None else f"{r['matmul_gflops_in_step']:.0f}"
-        lines.append(f"| {r['case']} | {precision} | {r['mflop_per_ray']:.0f} | {r['train_rays_per_s']:.0f} | "
+        samples = "—" if r.get("samples_per_ray") is None else f"{r['samples_per_ray']:.1f}"
+        lines.append(f"| {r['case']} | {precision} | {samples} | {r['mflop_per_ray']:.0f} | {r['train_rays_per_s']:.0f} | "
                      f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {share} | {in_step} | "
                      f"{r['train_peak_mb']:.0f} | "
                      f"{r['render_rays_per_s']:.0f} | {r['render_100_s']:.2f} | {big} | {r['render_peak_mb']:.0f} |")

@@ -161,6 +161,8 @@ class CostMeter(pl.Callback):
             out["ranks"] = self.ranks
         if pl_module is not None and hasattr(pl_module, "parameter_count"):
             out["parameters"] = pl_module.parameter_count()
+        if pl_module is not None and hasattr(pl_module, "samples_per_ray"):
+            out["samples_per_ray"] = pl_module.samples_per_ray()  # field evaluations per ray, both passes
         from nerf_lab.machine import machine_info
 
         out["machine"] = machine_info(pl_module.device if pl_module is not None else None)
@@ -236,8 +238,8 @@ class CollapseGuard(pl.Callback):
             return
         pick = torch.randperm(index.numel(), generator=torch.Generator().manual_seed(0))[: self.probe_rays]
         rows = index[pick]
-        self._probe = {"origins": data.train_origins.reshape(-1, 3)[rows], "directions": data.train_directions.reshape(-1, 3)[rows],
-                       "rgb": views.images.reshape(-1, 3)[rows]}
+        origins, directions = data.train_rays(rows)
+        self._probe = {"origins": origins, "directions": directions, "rgb": views.images.reshape(-1, 3)[rows]}
 
     @torch.no_grad()
     def measure(self, pl_module) -> dict[str, float]:

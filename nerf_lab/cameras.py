@@ -49,6 +49,28 @@ def rays_from_pose(c2w: Tensor, height: int, width: int, focal: float) -> tuple[
     return origins.float().contiguous(), dirs.float().contiguous()
 
 
+def pixel_rays(c2w: Tensor, view: Tensor, row: Tensor, col: Tensor, height: int, width: int,
+               focal: float) -> tuple[Tensor, Tensor]:
+    """World-space rays through chosen pixel centres of several cameras: the rays :func:`rays_from_pose`
+    gives at those pixels (the same float64 arithmetic, so equal to float32 round-off), without computing
+    the others.
+
+    Args:
+        c2w: (n, 3, 4) or (n, 4, 4) camera-to-world matrices.
+        view, row, col: (k,) integer indices: camera, pixel row (< height) and column (< width) of each ray.
+
+    Returns:
+        origins: (k, 3); directions: (k, 3), unit length; float32.
+    """
+    assert c2w.shape[-2:] in ((3, 4), (4, 4)), f"c2w must be (n,3,4) or (n,4,4), got {tuple(c2w.shape)}"
+    c2w = c2w.to(torch.float64)[view]
+    j, i = row.to(torch.float64) + 0.5, col.to(torch.float64) + 0.5
+    dirs_cam = torch.stack([(i - 0.5 * width) / focal, -(j - 0.5 * height) / focal, -torch.ones_like(i)], dim=-1)
+    dirs = (c2w[:, :3, :3] @ dirs_cam[:, :, None])[:, :, 0]
+    dirs = dirs / dirs.norm(dim=-1, keepdim=True)
+    return c2w[:, :3, 3].float().contiguous(), dirs.float().contiguous()
+
+
 def look_at(eye: Tensor, target: Tensor, up: Tensor | None = None) -> Tensor:
     """Camera-to-world (4, 4) matrix of a camera at ``eye`` looking at ``target`` (OpenGL convention)."""
     eye, target = torch.as_tensor(eye, dtype=torch.float64), torch.as_tensor(target, dtype=torch.float64)

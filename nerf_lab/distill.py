@@ -120,7 +120,7 @@ class Teacher:
         self.system.eval()
         out = render_image(self.system.coarse_field, self.system.fine_field, origins, directions,
                            self.system.sampling, self.system.background, chunk=chunk,
-                           skip_empty_below=skip_empty_below)
+                           skip_empty_below=skip_empty_below, occupancy=getattr(self.system, "occupancy", None))
         self.rays_rendered += origins.reshape(-1, 3).shape[0]
         return out
 
@@ -272,15 +272,17 @@ class Distillation(pl.Callback):
 
     def render_targets(self, teacher: Teacher, datamodule, poses: Tensor, trainer, device) -> dict[str, Any]:
         from nerf_lab.cameras import rays_from_pose
+        from nerf_lab.data.datamodule import view_rays
 
         train = datamodule.train_views
         context = getattr(trainer.precision_plugin, "forward_context", nullcontext)
         t0 = time.perf_counter()
         with context():
-            skip = self.check_lean_pass(teacher, datamodule.train_origins.reshape(-1, 3).to(device),
-                                        datamodule.train_directions.reshape(-1, 3).to(device))
-            rendered = teacher.render(datamodule.train_origins.to(device), datamodule.train_directions.to(device),
-                                      self.render_chunk, skip)
+            # every training ray, computed here only (the data module does not store them) and let go after
+            train_origins, train_directions = (x.to(device) for x in view_rays(train))
+            skip = self.check_lean_pass(teacher, train_origins.reshape(-1, 3), train_directions.reshape(-1, 3))
+            rendered = teacher.render(train_origins, train_directions, self.render_chunk, skip)
+            del train_origins, train_directions
             targets: dict[str, Any] = {"train": {k: rendered[k].float().cpu() for k in TARGETS}}
             if len(poses):
                 pairs = [rays_from_pose(p, train.height, train.width, train.focal) for p in poses]
@@ -347,6 +349,7 @@ class Distillation(pl.Callback):
 
 
 def _model_summary(teacher: Teacher) -> dict[str, Any]:
-    field = teacher.cfg.system.fine_field
-    return {"depth": field.get("depth"), "width": field.get("width"), "n_coarse": teacher.system.sampling.n_coarse,
+    field = teacher.cfg.system.fine_field or teacher.cfg.system.coarse_field  # a coarse-only teacher: its one field
+    return {"field": str(field.get("_target_", "")).rsplit(".", 1)[-1],
+            "depth": field.get("depth"), "width": field.get("width"), "n_coarse": teacher.system.sampling.n_coarse,
             "n_fine": teacher.system.sampling.n_fine, "loss": teacher.cfg.system.loss.get("_target_")}

@@ -121,3 +121,141 @@ class NeRFField(nn.Module):
             h = F.relu(h, inplace=True).reshape(n_rays * n_samples, -1)
         rgb = torch.sigmoid(_at_least_float32(self.rgb_head(h))).reshape(n_rays, n_samples, 3)
         return rgb, sigma
+
+    def forward_packed(self, points: Tensor, directions: Tensor, ray_index: Tensor) -> tuple[Tensor, Tensor]:
+        """The field at samples packed from many rays (what an occupancy grid keeps).
+
+        Args:
+            points: (N, 3); directions: (R, 3) unit, one per ray; ray_index: (N,) long, each point's ray.
+
+        Returns:
+            rgb: (N, 3) in [0, 1]; sigma: (N,), >= 0.
+        """
+        assert points.ndim == 2 and ray_index.shape == points.shape[:1], (
+            f"points (N, 3) and ray_index (N,) expected, got {tuple(points.shape)}, {tuple(ray_index.shape)}")
+        h = self._trunk(points)
+        sigma = self._density(h)
+        if self.use_viewdirs:
+            view = self.view_direction(self.direction_encoding(directions))  # (R, W/2), once per ray
+            h = F.relu(self.view_feature(self.feature(h)) + view[ray_index], inplace=True)
+        return torch.sigmoid(_at_least_float32(self.rgb_head(h))), sigma
+
+
+class _TruncatedExp(torch.autograd.Function):
+    """exp(x) whose gradient uses exp(min(x, 15)): Instant-NGP's density activation, without the overflow
+    of a large raw density's gradient."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor) -> Tensor:
+        ctx.save_for_backward(x)
+        return torch.exp(x)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> Tensor:
+        (x,) = ctx.saved_tensors
+        return grad * torch.exp(x.clamp(max=15.0))
+
+
+def truncated_exp(x: Tensor) -> Tensor:
+    """exp(x) with the gradient of exp(min(x, 15)). x: any shape -> same shape."""
+    return _TruncatedExp.apply(x)
+
+
+class HashGridField(nn.Module):
+    """Instant-NGP's NeRF (Müller et al. 2022, §5.4): a multiresolution hash encoding of the position
+    (``nerf_lab.hashgrid``) into a one-hidden-layer density MLP whose first output is the log-density and
+    whose other ``geo_features`` outputs, with the degree-4 spherical harmonics of the view direction, feed
+    the colour MLP (``color_layers`` hidden ReLU layers of ``color_width``).
+
+    Positions are normalised to [0, 1]³ over the box ``aabb`` (x_min, y_min, z_min, x_max, y_max, z_max);
+    outside it the density is 0 (the scene is declared inside). The direction's part of the colour MLP's
+    first layer is computed once per ray. With ``compile`` the encoding runs through ``torch.compile``
+    (4.5× faster forward + backward on this CPU; the first call pays ~13 s of compiling; where compiling
+    fails it warns and runs eagerly).
+    """
+
+    def __init__(
+        self,
+        aabb: Sequence[float] = (-1.5, -1.5, -1.5, 1.5, 1.5, 1.5),
+        n_levels: int = 16,
+        n_features: int = 2,
+        log2_table_size: int = 19,
+        base_resolution: int = 16,
+        max_resolution: int = 2048,
+        width: int = 64,
+        geo_features: int = 15,
+        color_layers: int = 2,
+        color_width: int = 64,
+        use_viewdirs: bool = True,
+        density_bias: float = 0.0,
+        method: str = "index_select",
+        compile: bool = False,
+        fuse_linear_relu: bool = True,
+    ) -> None:
+        super().__init__()
+        from nerf_lab.hashgrid import HashEncoding
+
+        aabb = [float(v) for v in aabb]
+        if len(aabb) != 6 or any(hi <= lo for lo, hi in zip(aabb[:3], aabb[3:])):
+            raise ValueError(f"aabb must be [x_min, y_min, z_min, x_max, y_max, z_max] with max > min, got {aabb}")
+        if width < 1 or geo_features < 0 or color_layers < 1 or color_width < 1:
+            raise ValueError(f"need width, color_width, color_layers >= 1 and geo_features >= 0, got {width}, "
+                             f"{color_width}, {color_layers}, {geo_features}")
+        self.register_buffer("aabb", torch.tensor(aabb, dtype=torch.float32), persistent=False)
+        self.encoding = HashEncoding(n_levels, n_features, log2_table_size, base_resolution, max_resolution, method,
+                                     compile=compile)
+        self.use_viewdirs, self.fuse_linear_relu = use_viewdirs, fuse_linear_relu
+        self.geo_features = geo_features
+        self.density_hidden = nn.Linear(self.encoding.out_dim, width)
+        self.density_out = nn.Linear(width, 1 + geo_features)
+        nn.init.constant_(self.density_out.bias[:1], density_bias)
+        self.color_geo = nn.Linear(geo_features, color_width) if geo_features else None
+        self.color_dir = nn.Linear(16, color_width, bias=self.color_geo is None) if use_viewdirs else None
+        if self.color_geo is None and self.color_dir is None:
+            raise ValueError("HashGridField: with geo_features=0 the colour needs use_viewdirs")
+        self.color_hidden = nn.ModuleList([nn.Linear(color_width, color_width) for _ in range(color_layers - 1)])
+        self.rgb_head = nn.Linear(color_width, 3)
+
+    def _geometry(self, points: Tensor) -> tuple[Tensor, Tensor]:
+        """(N, 3) positions -> sigma (N,) float32 >= 0 (0 outside the box), features (N, geo_features)."""
+        lo, hi = self.aabb[:3], self.aabb[3:]
+        unit = (points.float() - lo) / (hi - lo)
+        inside = ((unit >= 0) & (unit <= 1)).all(dim=-1)
+        h = linear_relu(self.encoding(unit), self.density_hidden, fused=self.fuse_linear_relu)
+        out = self.density_out(h)
+        sigma = truncated_exp(_at_least_float32(out[:, 0])) * inside
+        return sigma, out[:, 1:]
+
+    def _rgb(self, features: Tensor, view: Tensor | None) -> Tensor:
+        """Geometry features (N, G) and the per-sample direction term (N, C) or None -> rgb (N, 3)."""
+        h = self.color_geo(features) if self.color_geo is not None else 0.0
+        h = F.relu(h + view if view is not None else h, inplace=True)
+        for layer in self.color_hidden:
+            h = linear_relu(h, layer, fused=self.fuse_linear_relu)
+        return torch.sigmoid(_at_least_float32(self.rgb_head(h)))
+
+    def _view(self, directions: Tensor) -> Tensor | None:
+        """(R, 3) unit directions -> (R, color_width) first-layer term, or None without view directions."""
+        if self.color_dir is None:
+            return None
+        from nerf_lab.hashgrid import spherical_harmonics
+
+        return self.color_dir(spherical_harmonics(directions))
+
+    def density(self, positions: Tensor) -> Tensor:
+        """(..., 3) positions -> (...) densities, float32, >= 0."""
+        return self._geometry(positions.reshape(-1, 3))[0].reshape(positions.shape[:-1])
+
+    def forward(self, positions: Tensor, directions: Tensor) -> tuple[Tensor, Tensor]:
+        """positions (R, S, 3), directions (R, 3) -> rgb (R, S, 3) in [0, 1], sigma (R, S) >= 0."""
+        assert positions.ndim == 3 and positions.shape[-1] == 3, f"positions: expected (R, S, 3), got {tuple(positions.shape)}"
+        n_rays, n_samples = positions.shape[:2]
+        ray_index = torch.arange(n_rays, device=positions.device).repeat_interleave(n_samples)
+        rgb, sigma = self.forward_packed(positions.reshape(-1, 3), directions, ray_index)
+        return rgb.reshape(n_rays, n_samples, 3), sigma.reshape(n_rays, n_samples)
+
+    def forward_packed(self, points: Tensor, directions: Tensor, ray_index: Tensor) -> tuple[Tensor, Tensor]:
+        """points (N, 3), directions (R, 3), ray_index (N,) -> rgb (N, 3) in [0, 1], sigma (N,) >= 0."""
+        sigma, features = self._geometry(points)
+        view = self._view(directions)
+        return self._rgb(features, None if view is None else view[ray_index]), sigma

@@ -3,7 +3,9 @@
 ``POSES_JSON`` is Blender-format (``camera_angle_x`` and ``frames[*].transform_matrix``); it may hold poses
 only, with no images. Optional ``w``/``h`` fields give the image size; otherwise the run's training
 resolution is used. Writes ``<stem>_rgb.png`` and ``<stem>_depth.png`` per pose, and ``depth.json`` with
-the depth colour map's range.
+the depth colour map's range and the seconds each view took. Renders under the run's own precision
+(``trainer.precision``: bf16 autocast for a ``bf16-mixed`` run, as its test pass did; ``--precision 32``
+renders in float32), and through the run's occupancy grid where it has one.
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import torch
@@ -19,12 +22,13 @@ from nerf_lab.cameras import focal_from_fov, rays_from_pose
 from nerf_lab.cli import exit_on_user_error
 from nerf_lab.data.blender import read_transforms
 from nerf_lab.errors import UserInputError
-from nerf_lab.runs import load_system
+from nerf_lab.runs import load_system, precision_context
 
 
 def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int | None = None,
-                 height: int | None = None) -> list[Path]:
-    """Render every frame of a Blender-format poses file. Returns the rgb PNG paths written."""
+                 height: int | None = None, precision: str | None = None) -> list[Path]:
+    """Render every frame of a Blender-format poses file, under ``precision`` (a run's ``trainer.precision``;
+    None: float32). Returns the rgb PNG paths written."""
     from nerf_lab.visualize import save_depth_png, save_png
 
     poses_json = Path(poses_json)
@@ -33,10 +37,15 @@ def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int
         raise UserInputError("image size unknown: give --width/--height or 'w'/'h' in the poses json")
     focal = focal_from_fov(float(meta["camera_angle_x"]), width)
     out_dir = Path(out_dir)
-    renders = []
+    renders, seconds = [], []
+    device = next(system.parameters()).device.type
     for k, frame in enumerate(meta["frames"]):
         origins, directions = rays_from_pose(torch.tensor(frame["transform_matrix"]), height, width, focal)
-        renders.append((Path(frame.get("file_path", f"r_{k}")).name or f"r_{k}", system.render_views(origins, directions)))
+        start = time.perf_counter()
+        with precision_context(precision, device):
+            out = system.render_views(origins, directions)
+        seconds.append(round(time.perf_counter() - start, 3))
+        renders.append((Path(frame.get("file_path", f"r_{k}")).name or f"r_{k}", out))
     hits = torch.cat([out["depth"][out["opacity"] > 0.5] for _, out in renders])
     depth_range = (float(hits.min()), float(hits.max())) if hits.numel() else (system.sampling.near, system.sampling.far)
     written = []
@@ -44,7 +53,8 @@ def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int
         save_png(out_dir / f"{stem}_rgb.png", out["rgb"])
         save_depth_png(out_dir / f"{stem}_depth.png", out["depth"], out["opacity"], depth_range)
         written.append(out_dir / f"{stem}_rgb.png")
-    (out_dir / "depth.json").write_text(json.dumps({"depth_png_range": list(depth_range), "colormap": "turbo"}))
+    (out_dir / "depth.json").write_text(json.dumps({"depth_png_range": list(depth_range), "colormap": "turbo",
+                                                    "precision": str(precision or "32"), "seconds_per_view": seconds}))
     return written
 
 
@@ -56,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", help="checkpoint file (default: <run>/checkpoints/last.ckpt)")
     parser.add_argument("--width", type=int, help="image width (default: the json's 'w', else the run's training width)")
     parser.add_argument("--height", type=int, help="image height (default: the json's 'h', else square)")
+    parser.add_argument("--precision", choices=["run", "32"], default="run",
+                        help="run: the run's trainer.precision (bf16 autocast for bf16-mixed, the default); 32: float32")
     args = parser.parse_args(argv)
     with exit_on_user_error():
         meta = read_transforms(args.poses)  # a bad poses file fails before the run is loaded
@@ -64,9 +76,10 @@ def main(argv: list[str] | None = None) -> int:
         width = args.width or meta.get("w") or _training_width(run_dir)
         height = args.height or meta.get("h") or width
         out = args.out or run_dir / "novel_views" / Path(args.poses).stem
+        precision = str(cfg.trainer.get("precision") or "32") if args.precision == "run" else "32"
         with torch.no_grad():
-            written = render_poses(system, args.poses, out, int(width), int(height))
-    print(f"wrote {len(written)} views ({width}x{height}, rgb + depth) to {out}")
+            written = render_poses(system, args.poses, out, int(width), int(height), precision)
+    print(f"wrote {len(written)} views ({width}x{height}, rgb + depth, precision {precision}) to {out}")
     return 0
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from nerf_lab.occupancy import evaluate_field
 from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
 
 #: Densities above this are clamped (documented limit): sigma * delta stays finite in float32 for any
@@ -105,6 +106,7 @@ def render_rays(
     background: Tensor | None,
     perturb: bool,
     coarse_rgb: bool = True,
+    occupancy: torch.nn.Module | None = None,
 ) -> dict[str, Tensor]:
     """Render rays with the coarse field at stratified depths, then the fine field at the union of the
     coarse depths and importance samples drawn from the coarse weights (sorted), as in NeRF §5.2.
@@ -113,30 +115,34 @@ def render_rays(
         origins, directions: (n_rays, 3); directions unit length.
         coarse_rgb: evaluate the coarse colour head (needed for the coarse loss; test-time rendering with a
             fine field skips it).
+        occupancy: an :class:`nerf_lab.occupancy.OccupancyGrid`: once it is active, samples in its empty
+            cells are not evaluated (density 0), in both passes.
 
     Returns:
-        dict with ``rgb``, ``depth``, ``opacity`` (fine when there is a fine field, else coarse) and the
-        same keys suffixed ``_coarse``; ``rgb_coarse`` only when computed.
+        dict with ``rgb``, ``depth``, ``opacity`` (fine when there is a fine field, else coarse), the same
+        keys suffixed ``_coarse`` (``rgb_coarse`` only when computed), and ``samples`` (): the field
+        evaluations these rays took, both passes.
     """
     n_rays = origins.shape[0]
+    skip = occupancy is not None and occupancy.active
     t_coarse = stratified_samples(n_rays, sampling.n_coarse, sampling.near, sampling.far, perturb, origins.device)
     points = origins[:, None, :] + directions[:, None, :] * t_coarse[..., None]
-    if coarse_rgb or fine_field is None:
-        rgb, sigma = coarse_field(points, directions)
-    else:
-        rgb, sigma = None, coarse_field.density(points)
+    rgb, sigma, samples = evaluate_field(coarse_field, points, directions, occupancy.occupied_at(points) if skip else None,
+                                         with_rgb=coarse_rgb or fine_field is None)
     coarse = composite(rgb, sigma, t_coarse, background, sampling.last_interval(t_coarse))
     out = {f"{k}_coarse": v for k, v in coarse.items() if k != "weights"}
     if fine_field is None or sampling.n_fine == 0:
         out.update({k: v for k, v in coarse.items() if k != "weights"})
+        out["samples"] = samples
         return out
     t_mid = midpoints(t_coarse)
     t_importance = pdf_samples(t_mid, coarse["weights"][:, 1:-1], sampling.n_fine, deterministic=not perturb)
     t_fine = torch.sort(torch.cat([t_coarse, t_importance], dim=-1), dim=-1).values
     points = origins[:, None, :] + directions[:, None, :] * t_fine[..., None]
-    rgb, sigma = fine_field(points, directions)
+    rgb, sigma, fine_samples = evaluate_field(fine_field, points, directions, occupancy.occupied_at(points) if skip else None)
     fine = composite(rgb, sigma, t_fine, background, sampling.last_interval(t_fine))
     out.update({k: v for k, v in fine.items() if k != "weights"})
+    out["samples"] = samples + fine_samples
     return out
 
 
@@ -150,6 +156,7 @@ def render_image(
     background: Tensor | None,
     chunk: int = 1024,
     skip_empty_below: float = 0.0,
+    occupancy: torch.nn.Module | None = None,
 ) -> dict[str, Tensor]:
     """Render many rays (a whole image) in chunks of ``chunk`` rays, in bounded memory, deterministically.
 
@@ -161,34 +168,44 @@ def render_image(
             by at most ``skip_empty_below`` otherwise (plus what the fine field alone sees). A lean render
             of the empty rays: their coarse pass costs ``n_coarse`` samples instead of the fine pass's
             ``n_coarse + n_fine``.
+        occupancy: an occupancy grid whose empty cells' samples are not evaluated (``render_rays``).
 
     Returns:
-        ``rgb`` (..., 3), ``depth`` (...), ``opacity`` (...).
+        ``rgb`` (..., 3), ``depth`` (...), ``opacity`` (...), and ``samples_per_ray`` (): the field
+        evaluations per ray.
     """
     shape = origins.shape[:-1]
     flat_o, flat_d = origins.reshape(-1, 3), directions.reshape(-1, 3)
     parts: dict[str, list[Tensor]] = {"rgb": [], "depth": [], "opacity": []}
+    samples = 0
     for start in range(0, flat_o.shape[0], chunk):
         o, d = flat_o[start : start + chunk], flat_d[start : start + chunk]
         if skip_empty_below > 0 and fine_field is not None and sampling.n_fine > 0:
-            res = _render_skipping_empty(coarse_field, fine_field, o, d, sampling, background, skip_empty_below)
+            res = _render_skipping_empty(coarse_field, fine_field, o, d, sampling, background, skip_empty_below,
+                                         occupancy)
         else:
-            res = render_rays(coarse_field, fine_field, o, d, sampling, background, perturb=False, coarse_rgb=False)
+            res = render_rays(coarse_field, fine_field, o, d, sampling, background, perturb=False, coarse_rgb=False,
+                              occupancy=occupancy)
         for key in parts:
             parts[key].append(res[key].float())
+        samples += int(res["samples"])
     return {
         "rgb": torch.cat(parts["rgb"]).reshape(*shape, 3),
         "depth": torch.cat(parts["depth"]).reshape(shape),
         "opacity": torch.cat(parts["opacity"]).reshape(shape),
+        "samples_per_ray": torch.tensor(samples / max(1, flat_o.shape[0])),
     }
 
 
 def _render_skipping_empty(coarse_field, fine_field, origins: Tensor, directions: Tensor, sampling: RaySamplingConfig,
-                           background: Tensor | None, threshold: float) -> dict[str, Tensor]:
+                           background: Tensor | None, threshold: float, occupancy=None) -> dict[str, Tensor]:
     """``render_rays`` for the rays whose coarse opacity exceeds ``threshold``; the rest keep their coarse
-    opacity and depth and show the background through it. (n, 3) rays → ``rgb`` (n, 3), ``depth``, ``opacity`` (n,)."""
+    opacity and depth and show the background through it. (n, 3) rays → ``rgb`` (n, 3), ``depth``, ``opacity`` (n,),
+    ``samples`` ()."""
     t = stratified_samples(origins.shape[0], sampling.n_coarse, sampling.near, sampling.far, False, origins.device)
-    sigma = coarse_field.density(origins[:, None, :] + directions[:, None, :] * t[..., None])
+    points = origins[:, None, :] + directions[:, None, :] * t[..., None]
+    keep = occupancy.occupied_at(points) if occupancy is not None and occupancy.active else None
+    _, sigma, samples = evaluate_field(coarse_field, points, directions, keep, with_rgb=False)
     coarse = composite(None, sigma, t, None, sampling.last_interval(t))
     opacity, depth = coarse["opacity"].float(), coarse["depth"].float()
     bg = torch.zeros(3, device=origins.device) if background is None else background.to(origins.device).float()
@@ -196,7 +213,8 @@ def _render_skipping_empty(coarse_field, fine_field, origins: Tensor, directions
     busy = (opacity > threshold).nonzero().squeeze(-1)
     if busy.numel():
         full = render_rays(coarse_field, fine_field, origins[busy], directions[busy], sampling, background,
-                           perturb=False, coarse_rgb=False)
+                           perturb=False, coarse_rgb=False, occupancy=occupancy)
         rgb, depth, opacity = rgb.clone(), depth.clone(), opacity.clone()
         rgb[busy], depth[busy], opacity[busy] = full["rgb"].float(), full["depth"].float(), full["opacity"].float()
-    return {"rgb": rgb, "depth": depth, "opacity": opacity}
+        samples = samples + full["samples"]
+    return {"rgb": rgb, "depth": depth, "opacity": opacity, "samples": samples}

@@ -36,7 +36,15 @@ def seed_list(count) -> str:
     return ",".join(str(k) for k in range(count))
 
 
+def seconds_label(max_time: str) -> str:
+    """``${nerf_lab.seconds_label:DD:HH:MM:SS}``: a budget as a dir-name label, e.g. ``00:00:02:30`` -> ``150s``."""
+    from nerf_lab.system import max_time_seconds
+
+    return f"{round(max_time_seconds(str(max_time)))}s"
+
+
 def register_resolvers() -> None:
     OmegaConf.register_new_resolver("nerf_lab.train_wall_s", train_wall_s, replace=True)
     OmegaConf.register_new_resolver("nerf_lab.train_wall_time", train_wall_time, replace=True)
     OmegaConf.register_new_resolver("nerf_lab.seed_list", seed_list, replace=True)
+    OmegaConf.register_new_resolver("nerf_lab.seconds_label", seconds_label, replace=True)

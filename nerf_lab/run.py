@@ -23,7 +23,7 @@ log = logging.getLogger(__name__)
 
 CONFIG_GROUPS = ("data", "preprocess", "model", "loss", "scheduler", "trainer", "callbacks", "distill", "logger",
                  "paths", "hydra", "experiment", "debug", "scale", "seeds", "distill_grid", "contrast_case",
-                 "abc_setting", "budget_setting")
+                 "abc_setting", "budget_setting", "frontier_setting")
 
 
 def write_json(path: str | Path, payload: dict) -> None:
@@ -65,12 +65,12 @@ def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
 
 #: Settings a run can take from its scene: config key -> key of ``scene_settings``.
 SCENE_DERIVED = {"data.background": "background", "data.near": "near", "data.far": "far",
-                 "model.field.use_viewdirs": "use_viewdirs"}
+                 "model.field.use_viewdirs": "use_viewdirs", "model.aabb": "aabb"}
 
 
 def derive_settings(cfg: DictConfig) -> DictConfig:
     """Fill every ``auto`` value of :data:`SCENE_DERIVED` — from the simulated scene's spec
-    (``data.scene``), or for real data ``use_viewdirs = true`` — and ``trainer.precision=auto`` from the
+    (``data.scene``), or for real data ``use_viewdirs = true`` and ``model.aabb`` ±(far − near)/2 — and ``trainer.precision=auto`` from the
     device (:func:`nerf_lab.device.auto_precision`), and record in ``settings_source`` where each value came
     from (``scene``, ``default``, ``device`` or ``config`` for a value the user set)."""
     from nerf_lab.errors import UserInputError
@@ -93,6 +93,10 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
             sources[key] = "scene"
         elif key == "model.field.use_viewdirs":
             OmegaConf.update(cfg, key, True, merge=False)
+            sources[key] = "default"
+        elif key == "model.aabb":  # real data: the cube the rays sample in, ±(far − near) / 2 about the origin
+            half = (float(cfg.data.far) - float(cfg.data.near)) / 2
+            OmegaConf.update(cfg, key, [-half] * 3 + [half] * 3, merge=False)
             sources[key] = "default"
         else:
             raise UserInputError(f"{key}=auto needs a simulated scene (data.scene); set it for data.root")

@@ -141,6 +141,22 @@ def load_system(path: str | Path, checkpoint: str | Path | None = None):
     return system.eval(), cfg, ckpt
 
 
+def precision_context(precision: str | int | None, device: str = "cpu"):
+    """The autocast region a run trained under, for rendering it as it was trained and tested:
+    ``bf16-mixed`` → bfloat16 autocast, ``16-mixed`` → float16 (CUDA only; bfloat16 on the CPU, which has no
+    fast float16), anything else (``32``, ``32-true``, None) → no autocast."""
+    import contextlib
+
+    import torch
+
+    precision = str(precision or "32")
+    if precision.startswith("bf16"):
+        return torch.autocast(device_type=device, dtype=torch.bfloat16)
+    if precision.startswith("16"):
+        return torch.autocast(device_type=device, dtype=torch.float16 if device == "cuda" else torch.bfloat16)
+    return contextlib.nullcontext()
+
+
 def read_metrics(run_dir: str | Path) -> dict | None:
     """A run's metrics.json (``status`` ``ok`` or ``failed``), or None when the run has not written one."""
     import json

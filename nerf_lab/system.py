@@ -16,7 +16,7 @@ from torch import Tensor, nn
 from nerf_lab import metrics
 from nerf_lab.device import render_chunk_for
 from nerf_lab.rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
-from nerf_lab.seeding import STEP_JITTER, derived_seed, run_seed
+from nerf_lab.seeding import OCCUPANCY_CELLS, STEP_JITTER, derived_seed, run_seed
 from nerf_lab.visualize import save_depth_png, save_gif, save_png
 
 log = logging.getLogger(__name__)
@@ -120,6 +120,8 @@ class NeRFSystem(pl.LightningModule):
         lpips_weights: Mapping[str, str | None] | None = None,
         scheduler_interval: str = "step",
         max_skipped_in_row: int = 25,
+        occupancy: bool = False,
+        occupancy_grid: Callable[..., nn.Module] | None = None,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
@@ -160,6 +162,16 @@ class NeRFSystem(pl.LightningModule):
         self.max_skipped_in_row = int(max_skipped_in_row)
         self.skipped_steps, self.skipped_in_row = 0, 0
         self.stop_reason: str | None = None
+        # model.occupancy=true: an occupancy grid (nerf_lab.occupancy) drops the samples in empty space; its
+        # opacity is measured over the coarse sample spacing. Field evaluations per ray are counted either way.
+        if occupancy and occupancy_grid is None:
+            from nerf_lab.errors import UserInputError
+
+            raise UserInputError("model.occupancy=true needs system.occupancy_grid (conf/train.yaml)")
+        self.occupancy = (occupancy_grid(step_size=(float(far) - float(near)) / max(1, int(n_coarse)))
+                          if occupancy else None)
+        self.train_samples, self.train_sample_rays = 0, 0
+        self.render_samples_per_ray: list[float] = []
 
     def configure_model(self) -> None:
         """With ``compile_fields``, ``torch.compile`` each field in place (parameter names and checkpoints
@@ -200,6 +212,7 @@ class NeRFSystem(pl.LightningModule):
         torch.manual_seed(derived_seed(run_seed(), STEP_JITTER, step))
         optimizer = self.optimizers()
         optimizer.zero_grad(set_to_none=True)
+        self.update_occupancy(step)
         n_rays = batch["origins"].shape[0]
         step_rows = self._micro_batch_rows(batch)
         rank, world_size = self._rank_and_world()
@@ -209,13 +222,15 @@ class NeRFSystem(pl.LightningModule):
         starts = list(range(0, n_rays, step_rows))
         logged: dict[str, Tensor] = {}
         fine_sse, gt_values = torch.zeros((), device=self.device), 0
+        step_samples = 0
         non_finite = None
         last_pass = None  # under DDP: the last micro-batch, whose backward (the gradient all-reduce) waits for every rank
         for k, start in enumerate(starts):
             rows = slice(start, min(start + step_rows, n_rays))
             share = (rows.stop - rows.start) / n_rays
             out = render_rays(self.coarse_field, self.fine_field, batch["origins"][rows], batch["directions"][rows],
-                              self.sampling, self.background, perturb=True, coarse_rgb=True)
+                              self.sampling, self.background, perturb=True, coarse_rgb=True, occupancy=self.occupancy)
+            step_samples += int(out["samples"])
             if self.distill_objective is not None:
                 terms = self.distill_objective.terms(self.loss, out, batch, rows, self.loss_weights,
                                                      self.sampling.far - self.sampling.near, self.loss_terms)
@@ -262,9 +277,29 @@ class NeRFSystem(pl.LightningModule):
             self.log(f"train/loss/{name}", value)
         self.log("train/loss", sum(logged.values()), prog_bar=True)
         self.log("train/skipped_steps", float(self.skipped_steps))
+        self.train_samples += step_samples
+        self.train_sample_rays += n_rays
+        self.log("train/samples_per_ray", step_samples / max(1, n_rays))
+        if self.occupancy is not None:
+            self.log("train/occupied_fraction", self.occupancy.occupied_fraction())
         if gt_values:
             self.recent_train_mse = [*self.recent_train_mse[-49:], float(fine_sse) / gt_values]
             self.log("train/psnr", -10.0 * torch.log10((fine_sse / gt_values).clamp_min(1e-10)), prog_bar=True)
+
+    def update_occupancy(self, step: int) -> None:
+        """Re-measure the occupancy grid from the density of the field that renders (the fine one where there
+        is one) when ``step`` is an update step; its random cells and points are a function of (seed, step)."""
+        if self.occupancy is None:
+            return
+        field = self.fine_field if self.fine_field is not None else self.coarse_field
+        generator = torch.Generator().manual_seed(derived_seed(run_seed(), OCCUPANCY_CELLS, step))
+        self.occupancy.update(step, field.density, generator)
+
+    def samples_per_ray(self) -> dict[str, float | None]:
+        """Field evaluations per ray (both passes) in training and in the test renders, for metrics.json."""
+        render = self.render_samples_per_ray
+        return {"train": round(self.train_samples / self.train_sample_rays, 2) if self.train_sample_rays else None,
+                "render": round(sum(render) / len(render), 2) if render else None}
 
     @staticmethod
     def _count_pass(batch, rows: slice, share: float, out, terms, logged: dict, fine_sse: Tensor, gt_values: int):
@@ -351,7 +386,7 @@ class NeRFSystem(pl.LightningModule):
         """Render a whole image (..., 3) rays deterministically, in chunks; the coarse colour head is skipped."""
         chunk = render_chunk_for(self.device, self.sampling.n_coarse + self.sampling.n_fine, self.render_chunk)
         return render_image(self.coarse_field, self.fine_field, origins, directions, self.sampling, self.background,
-                            chunk=chunk)
+                            chunk=chunk, occupancy=self.occupancy)
 
     def evaluation_spaces(self, rgb: Tensor, batch: Mapping[str, Tensor]) -> dict[str, tuple[Tensor, Tensor]]:
         """(render, target) per evaluation space. Without preprocessing: ``{"original": (rgb, batch rgb)}``;
@@ -376,6 +411,7 @@ class NeRFSystem(pl.LightningModule):
 
     def on_test_epoch_start(self) -> None:
         self.test_records, self.render_seconds, self._test_renders = [], [], []
+        self.render_samples_per_ray = []
         self._load_metric_nets()
 
     def _load_metric_nets(self) -> None:
@@ -398,6 +434,7 @@ class NeRFSystem(pl.LightningModule):
         start = time.perf_counter()
         out = self.render_views(batch["origins"], batch["directions"])
         self.render_seconds.append(time.perf_counter() - start)
+        self.render_samples_per_ray.append(float(out["samples_per_ray"]))
         spaces = self.evaluation_spaces(out["rgb"], batch)
         record: dict = {"view": int(batch["index"])}
         for k, (space, (pred, target)) in enumerate(spaces.items()):
@@ -437,9 +474,10 @@ class NeRFSystem(pl.LightningModule):
         mine = list(self.test_records)
         if self._rank_and_world()[1] > 1:
             shares = gather_objects(self.trainer, {"records": mine, "render_seconds": self.render_seconds,
-                                                   "extent": extent})
+                                                   "samples": self.render_samples_per_ray, "extent": extent})
             self.test_records = sorted((r for share in shares for r in share["records"]), key=lambda r: r["view"])
             self.render_seconds = [t for share in shares for t in share["render_seconds"]]
+            self.render_samples_per_ray = [n for share in shares for n in share["samples"]]
             extents = [share["extent"] for share in shares if share["extent"] is not None]
             extent = (min(lo for lo, _ in extents), max(hi for _, hi in extents)) if extents else None
         depth_range = self._display_range(extent)

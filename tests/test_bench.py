@@ -49,3 +49,13 @@ def test_markdown_lists_every_row(tmp_path, monkeypatch):
     assert all(r["matmul_gflops_in_step"] > 0 for r in rows)
     table = (tmp_path / "bench.md").read_text()
     assert table == bench.markdown(report) and table.count("| tiny 2x16 |") == 2
+
+
+def test_occupancy_and_hash_grid_cases_count_the_samples_they_evaluate():
+    dense = bench.measure_case(tiny_case(), "fp32", steps=1, full=False)
+    assert dense["samples_per_ray"] == 4 + 8  # every sample: 4 coarse, then 4 + 4 fine
+    skipping = bench.measure_case(tiny_case(occupancy=True), "fp32", steps=1, full=False)
+    assert 0 < skipping["samples_per_ray"] < dense["samples_per_ray"]  # only the ball about the origin
+    hashgrid = bench.measure_case(tiny_case(field="hashgrid", n_fine=0, width=64, occupancy=True, n_coarse=16),
+                                  "bf16", steps=1, full=False)
+    assert 0 < hashgrid["samples_per_ray"] < 16 and hashgrid["train_rays_per_s"] > 0

@@ -63,7 +63,9 @@ def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
     assert glossy.model.field.use_viewdirs is True  # specular highlights are view-dependent
     assert glossy.data.near == 2.0 and glossy.data.far > 4.0
     assert glossy.settings_source == {"data.background": "scene", "data.near": "config", "data.far": "scene",
-                                      "model.field.use_viewdirs": "scene", "trainer.precision": "device"}
+                                      "model.field.use_viewdirs": "scene", "model.aabb": "scene",
+                                      "trainer.precision": "device"}
+    assert len(glossy.model.aabb) == 6 and all(lo < hi for lo, hi in zip(glossy.model.aabb[:3], glossy.model.aabb[3:]))
     assert glossy.trainer.precision == "bf16-mixed"  # on the CPU
     assert derive_settings(compose_train(["trainer.precision=32-true"], tmp_path)).trainer.precision == "32-true"
     default = derive_settings(compose_train([], tmp_path))

@@ -26,6 +26,7 @@ coarse_field:
   density_activation: softplus
   density_bias: -1.0
   fuse_linear_relu: ${model.field.fuse_linear_relu}
+fine_field: ${model.field}       # the fine pass's field: the model's main field
 n_coarse: 32
 n_fine: 32
 lr: 5.0e-3
@@ -34,3 +35,5 @@ lr: 5.0e-3
 # and opacity and depth maps say nothing (README: Start-up). Precrop (conf/data) is what prevents the collapse.
 last_interval: far
 micro_batch: 256
+occupancy: false   # true: skip the samples in empty space (an occupancy grid over aabb; nerf_lab/occupancy.py)
+aabb: auto         # the scene's box [x_min, y_min, z_min, x_max, y_max, z_max]; auto: from the scene

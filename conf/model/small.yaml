@@ -11,8 +11,11 @@ field:
   density_bias: 0.0
   fuse_linear_relu: true   # matmul + bias + ReLU as one oneDNN kernel on the CPU (nerf_lab/fused.py)
 coarse_field: ${model.field}   # the coarse pass uses the same architecture
+fine_field: ${model.field}       # the fine pass's field: the model's main field
 n_coarse: 32
 n_fine: 32
 lr: 2.0e-3
 last_interval: infinite   # the paper's 1e10 last interval; far: it ends at data.far
 micro_batch: 256
+occupancy: false   # true: skip the samples in empty space (an occupancy grid over aabb; nerf_lab/occupancy.py)
+aabb: auto         # the scene's box [x_min, y_min, z_min, x_max, y_max, z_max]; auto: from the scene

@@ -10,3 +10,4 @@ teacher_micro_batch: 128
 steps: 2000                # loss_zoo: steps per run
 epoch_fraction: 0.0625     # settings_abc: the seed's epochs x this (A's 16 epochs are one pass over the training rays)
 budget: "00:00:05:00"      # budget: each setting's wall-clock training time (DD:HH:MM:SS)
+frontier_budgets: "00:00:02:00,00:00:05:00"   # frontier: the wall-clock budgets each setting trains for

@@ -9,3 +9,4 @@ teacher_micro_batch: 1024
 steps: 200000              # loss_zoo: the paper's run length
 epoch_fraction: 1.0        # settings_abc: the seed's epochs as they were
 budget: "00:01:00:00"      # budget: an hour per setting
+frontier_budgets: "00:00:05:00,00:00:20:00,00:01:00:00"   # frontier: the wall-clock budgets each setting trains for

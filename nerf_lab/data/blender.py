@@ -220,7 +220,9 @@ def _rgba_pixels(im, path: Path, where: str) -> np.ndarray:
         except ValueError as err:
             raise DatasetFormatError(f"{where}: image {path} has pixel mode '{im.mode}', which does not convert "
                                      f"to RGBA ({_first_line(err)})") from None
-    return np.asarray(im).astype(np.float32) / 255.0
+    rgba = np.asarray(im).astype(np.float32)
+    rgba /= 255.0  # in place: one float copy of the image at a time
+    return rgba
 
 
 def target_size(height: int, width: int, resolution: int | None) -> tuple[int, int]:
@@ -256,8 +258,9 @@ def load_split(
     """Load one split of a Blender-format scene.
 
     RGBA images are blended onto ``background`` (``rgb * a + bg * (1 - a)``) at full resolution and then
-    resized, with the focal length scaled by the same factor. Poses-only splits (no ``file_path``) are
-    allowed when ``require_images`` is False.
+    resized, with the focal length scaled by the same factor: one image at a time, each written into the
+    split's (n, H, W, 3) stack at the working size, so that the full-size pixels of only one view are in
+    memory at once. Poses-only splits (no ``file_path``) are allowed when ``require_images`` is False.
     """
     root = Path(root)
     meta_path = root / f"transforms_{split}.json"
@@ -289,9 +292,11 @@ def load_split(
         focal = focal_from_fov(float(meta["camera_angle_x"]), width) * out_w / width
         return ViewSet(poses=poses, height=out_h, width=out_w, focal=focal)
 
-    rgbs, alphas, depths, names = [], [], [], []
-    first = None
-    for k, frame in enumerate(frames):
+    n = len(frames)
+    bg = np.asarray(background, dtype=np.float32)
+    images = alphas = depth = None  # (n, out_h, out_w, 3), (n, out_h, out_w), (n, H, W): allocated at frames[0]
+    first, names = None, []
+    for k, frame in enumerate(frames):  # one full-size image in memory at a time
         where = f"{meta_path}: frames[{k}]"
         image_path = _frame_image_path(root, frame["file_path"])
         if not image_path.is_file():
@@ -299,31 +304,49 @@ def load_split(
         pixels = read_image(image_path, where)
         if first is None:
             first = (image_path, pixels.shape[:2])
+            height, width = pixels.shape[:2]
+            out_h, out_w = target_size(height, width, resolution)
+            images = torch.empty(n, out_h, out_w, 3)
+            alphas = torch.empty(n, out_h, out_w)
+            native = (out_h, out_w) == (height, width)  # exact depth does not survive resampling
+            depth = torch.empty(n, height, width) if native else None
         elif pixels.shape[:2] != first[1]:
             (h0, w0), (h, w) = first[1], pixels.shape[:2]
             raise DatasetFormatError(f"{where}: image {image_path} is {w}x{h} pixels, but frames[0] "
                                      f"({first[0].name}) is {w0}x{h0}: all images of a split must be one size")
-        rgbs.append(pixels[..., :3])
-        alphas.append(pixels[..., 3])
+        blend_and_resize(pixels, bg, images[k], alphas[k])
+        del pixels
         depth_path = image_path.with_name(image_path.stem + "_depth.npy")
-        depths.append(_read_depth(depth_path, pixels.shape[:2], where) if depth_path.is_file() else None)
+        if depth_path.is_file():
+            view_depth = _read_depth(depth_path, first[1], where)  # read (and checked) even when not kept
+            if depth is not None:
+                depth[k] = torch.from_numpy(view_depth)
+        else:
+            depth = None  # kept only when every view has one
         names.append(image_path.stem)
-    height, width = rgbs[0].shape[:2]
-    out_h, out_w = target_size(height, width, resolution)
-    bg = torch.tensor(background, dtype=torch.float32)
-    rgb = torch.from_numpy(np.stack(rgbs))
-    alpha = torch.from_numpy(np.stack(alphas))[..., None]
-    blended = rgb * alpha + bg * (1.0 - alpha)
-    images = resize_images(blended, out_h, out_w).clamp(0.0, 1.0)
-    alpha_small = resize_images(alpha, out_h, out_w)[..., 0]
-    depth = None
-    if all(d is not None for d in depths):
-        depth = torch.from_numpy(np.stack(depths))
-        if depth.shape[1:] != (out_h, out_w):
-            depth = None  # exact depth does not survive resampling; only kept at native resolution
     focal = focal_from_fov(float(meta["camera_angle_x"]), width) * out_w / width
-    return ViewSet(poses=poses, height=out_h, width=out_w, focal=focal, images=images, alphas=alpha_small,
+    return ViewSet(poses=poses, height=out_h, width=out_w, focal=focal, images=images, alphas=alphas,
                    depths=depth, names=names)
+
+
+def blend_and_resize(rgba: np.ndarray, background: np.ndarray, rgb_out: Tensor, alpha_out: Tensor) -> None:
+    """Blend one RGBA image onto ``background`` (``rgb * a + bg * (1 - a)``) at its own size, resize it
+    (:func:`resize_images`) to the size of ``rgb_out`` and write it there, clamped to [0, 1], and its
+    resized alpha into ``alpha_out``.
+
+    The blend runs in numpy, on one thread: the same float32 products and sum as in torch, without waking
+    torch's intra-op threads for each small op (on a busy CPU each wake-up can cost a scheduler slice).
+
+    Args:
+        rgba: (H, W, 4) float32 in [0, 1]; background: (3,) float32.
+        rgb_out: (height, width, 3) float32, written; alpha_out: (height, width) float32, written.
+    """
+    height, width = rgb_out.shape[:2]
+    alpha = np.ascontiguousarray(rgba[..., 3:])
+    blended = rgba[..., :3] * alpha
+    blended += background * (1.0 - alpha)
+    torch.clamp(resize_images(torch.from_numpy(blended)[None], height, width)[0], 0.0, 1.0, out=rgb_out)
+    alpha_out.copy_(resize_images(torch.from_numpy(alpha)[None], height, width)[0, ..., 0])
 
 
 def _read_depth(path: Path, shape: tuple[int, int], where: str) -> np.ndarray:

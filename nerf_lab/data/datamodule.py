@@ -12,28 +12,51 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
-from nerf_lab.cameras import rays_from_pose, spherical_pose
+from nerf_lab.cameras import pixel_rays, rays_from_pose, spherical_pose
 from nerf_lab.data.blender import ViewSet, load_split
 from nerf_lab.seeding import PRECROP_RAYS, RAY_ORDER, batches_trained, derived_seed, run_seed
 
 
 def view_rays(views: ViewSet) -> tuple[Tensor, Tensor]:
-    """Rays of every pixel of every view. Returns origins, directions: (n, H, W, 3)."""
+    """Rays of every pixel of every view, all held at once (for a consumer that needs every ray; training
+    batches compute theirs from pixel indices, :func:`flat_pixel_rays`). Returns origins, directions:
+    (n, H, W, 3)."""
     pairs = [rays_from_pose(pose, views.height, views.width, views.focal) for pose in views.poses]
     return torch.stack([o for o, _ in pairs]), torch.stack([d for _, d in pairs])
 
 
+def flat_pixel_rays(views: ViewSet, index: Tensor) -> tuple[Tensor, Tensor]:
+    """The rays of some pixels of ``views``, computed for those pixels only: ``view_rays(views)`` flattened
+    to (n * H * W, 3) and indexed by ``index``, to float32 round-off.
+
+    Args:
+        index: (k,) int64 flat pixel indices into the (n, H, W) pixels, row-major: ``(view * H + row) * W + col``.
+
+    Returns:
+        origins, directions: (k, 3) float32.
+    """
+    pixels = views.height * views.width
+    view, within = index.div(pixels, rounding_mode="floor"), index.remainder(pixels)
+    row, col = within.div(views.width, rounding_mode="floor"), within.remainder(views.width)
+    return pixel_rays(views.poses, view, row, col, views.height, views.width, views.focal)
+
+
 class RayBatches(Dataset):
     """Indexed by a *list* of ray indices (use with a BatchSampler): returns those rays as one batch.
+
+    A ray index is a flat pixel index into the training views' (n, H, W) pixels, row-major. ``views``: the
+    training views; their ``images`` (n, H, W, 3) are the ``rgb`` targets, and a batch's ``origins`` and
+    ``directions`` are computed from its pixel indices and the views' poses and focal when it is fetched
+    (:func:`flat_pixel_rays`; every ray's are not stored).
 
     ``extras``: more per-ray targets (e.g. a teacher's ``teacher_rgb``), each (n_rays, ...) or image-shaped.
     ``novel``: rays without ground truth (``origins``, ``directions`` and the same extras): a share
     ``novel_fraction`` of each batch is drawn from them (torch's global generator) and put after the
     training rays; the batch's ``n_gt`` says how many rows have ``rgb``."""
 
-    def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor, extras: dict[str, Tensor] | None = None,
+    def __init__(self, views: ViewSet, extras: dict[str, Tensor] | None = None,
                  novel: dict[str, Tensor] | None = None, novel_fraction: float = 0.0) -> None:
-        self.origins, self.directions, self.rgb = origins.reshape(-1, 3), directions.reshape(-1, 3), rgb.reshape(-1, 3)
+        self.views, self.rgb = views, views.images.reshape(-1, 3)
         n = self.rgb.shape[0]
         self.extras = {k: v.reshape(n, -1).squeeze(-1) for k, v in (extras or {}).items()}
         self.novel = None
@@ -46,15 +69,17 @@ class RayBatches(Dataset):
         return self.rgb.shape[0]
 
     def __getitem__(self, index: list[int]) -> dict[str, Tensor]:
-        idx = torch.as_tensor(index)
+        idx = torch.as_tensor(index, dtype=torch.int64)
         if self.novel is None:
-            batch = {"origins": self.origins[idx], "directions": self.directions[idx], "rgb": self.rgb[idx]}
+            origins, directions = flat_pixel_rays(self.views, idx)
+            batch = {"origins": origins, "directions": directions, "rgb": self.rgb[idx]}
             return {**batch, **{k: v[idx] for k, v in self.extras.items()}}
         n_novel = int(round(len(index) * self.novel_fraction))
         idx = idx[: len(index) - n_novel]
         pick = torch.randint(self.novel["origins"].shape[0], (n_novel,))
-        batch = {"origins": torch.cat([self.origins[idx], self.novel["origins"][pick]]),
-                 "directions": torch.cat([self.directions[idx], self.novel["directions"][pick]]),
+        origins, directions = flat_pixel_rays(self.views, idx)
+        batch = {"origins": torch.cat([origins, self.novel["origins"][pick]]),
+                 "directions": torch.cat([directions, self.novel["directions"][pick]]),
                  "rgb": self.rgb[idx], "n_gt": idx.numel()}
         return {**batch, **{k: torch.cat([v[idx], self.novel[k][pick]]) for k, v in self.extras.items()}}
 
@@ -64,17 +89,20 @@ class PatchBatches(Dataset):
     image structure (SSIM), drawn from torch's global generator (seeded by the run's seed). Returned rays
     are laid out (n_patches * P * P) in row-major patch order.
 
-    ``extras`` (image-shaped, (n, H, W, ...)) are cut at the same pixels. With ``novel`` views (``origins``,
-    ``directions`` and the extras, (m, H, W, ...)), each patch comes from a novel view with probability
-    ``novel_fraction``; those patches follow the training ones and ``n_gt`` counts the rows with ``rgb``."""
+    ``views``: the training views; their ``images`` (n, H, W, 3) are the ``rgb`` targets, and the patches'
+    ``origins`` and ``directions`` are computed from the pixels cut and the views' poses and focal
+    (:func:`~nerf_lab.cameras.pixel_rays`). ``extras`` (image-shaped, (n, H, W, ...)) are cut at the same
+    pixels. With ``novel`` views (``origins``, ``directions`` and the extras, (m, H, W, ...)), each patch
+    comes from a novel view with probability ``novel_fraction``; those patches follow the training ones
+    and ``n_gt`` counts the rows with ``rgb``."""
 
-    def __init__(self, origins: Tensor, directions: Tensor, rgb: Tensor, patch_size: int, n_patches: int,
-                 n_batches: int, extras: dict[str, Tensor] | None = None, novel: dict[str, Tensor] | None = None,
+    def __init__(self, views: ViewSet, patch_size: int, n_patches: int, n_batches: int,
+                 extras: dict[str, Tensor] | None = None, novel: dict[str, Tensor] | None = None,
                  novel_fraction: float = 0.0) -> None:
-        n, height, width, _ = rgb.shape
+        n, height, width, _ = views.images.shape
         if patch_size > min(height, width):
             raise ValueError(f"patch_size {patch_size} exceeds the image size {height}x{width}")
-        self.origins, self.directions, self.rgb = origins, directions, rgb
+        self.views, self.rgb = views, views.images
         self.patch_size, self.n_patches, self.n_batches = patch_size, n_patches, n_batches
         self.extras = dict(extras or {})
         self.novel = novel if novel is not None and novel_fraction > 0 else None
@@ -83,47 +111,58 @@ class PatchBatches(Dataset):
     def __len__(self) -> int:
         return self.n_batches
 
-    def _cut(self, images: dict[str, Tensor], n_views: int, count: int) -> dict[str, Tensor]:
-        _, height, width = images["origins"].shape[:3]
+    def _pixels(self, n_views: int, height: int, width: int, count: int) -> tuple[Tensor, Tensor, Tensor]:
+        """``count`` random patches: their pixels' (view, row, col) indices, each (count, P, P) int64."""
         view = torch.randint(n_views, (count,))
         top = torch.randint(height - self.patch_size + 1, (count,))
         left = torch.randint(width - self.patch_size + 1, (count,))
         offs = torch.arange(self.patch_size)
         rows = (top[:, None] + offs)[:, :, None].expand(-1, -1, self.patch_size)
         cols = (left[:, None] + offs)[:, None, :].expand(-1, self.patch_size, -1)
-        v = view[:, None, None].expand_as(rows)
-        n = count * self.patch_size**2
-        return {k: x[v, rows, cols].reshape(n, *x.shape[3:]) for k, x in images.items()}
+        return view[:, None, None].expand_as(rows), rows, cols
+
+    @staticmethod
+    def _cut(images: dict[str, Tensor], pixels: tuple[Tensor, Tensor, Tensor]) -> dict[str, Tensor]:
+        """(n, H, W, ...) images at (count, P, P) pixels → (count * P * P, ...) each."""
+        v, rows, cols = pixels
+        return {k: x[v, rows, cols].reshape(v.numel(), *x.shape[3:]) for k, x in images.items()}
 
     def __getitem__(self, k: int) -> dict[str, Tensor]:
         n_novel = 0
         if self.novel is not None:
             n_novel = int((torch.rand(self.n_patches) < self.novel_fraction).sum())
-        train = self._cut({"origins": self.origins, "directions": self.directions, "rgb": self.rgb, **self.extras},
-                          self.rgb.shape[0], self.n_patches - n_novel)
+        views = self.views
+        pixels = self._pixels(self.rgb.shape[0], views.height, views.width, self.n_patches - n_novel)
+        train = self._cut({"rgb": self.rgb, **self.extras}, pixels)
+        v, rows, cols = (p.reshape(-1) for p in pixels)
+        origins, directions = pixel_rays(views.poses, v, rows, cols, views.height, views.width, views.focal)
+        train = {"origins": origins, "directions": directions, **train}
         batch = {**train, "patch_size": self.patch_size}
         if self.novel is None:
             return batch
         keys = ("origins", "directions", *self.extras)
-        novel = self._cut({key: self.novel[key] for key in keys}, self.novel["origins"].shape[0], n_novel)
+        m, height, width = self.novel["origins"].shape[:3]
+        novel = self._cut({key: self.novel[key] for key in keys}, self._pixels(m, height, width, n_novel))
         batch.update({key: torch.cat([train[key], novel[key]]) for key in keys})
         batch["n_gt"] = train["rgb"].shape[0]
         return batch
 
 
 class ImageViews(Dataset):
-    """One whole view per item: rays (H, W, 3) and, when the split has images, rgb/alpha/depth (and
-    ``rgb_enhanced``, the images through a preprocessing transform, when given)."""
+    """One whole view per item: rays (H, W, 3), computed when the item is fetched, and, when the split has
+    images, rgb/alpha/depth (and ``rgb_enhanced``, the images through a preprocessing transform, when
+    given)."""
 
     def __init__(self, views: ViewSet, enhanced: Tensor | None = None) -> None:
         self.views, self.enhanced = views, enhanced
-        self.origins, self.directions = view_rays(views)
 
     def __len__(self) -> int:
-        return self.origins.shape[0]
+        return self.views.poses.shape[0]
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
-        item = {"origins": self.origins[i], "directions": self.directions[i], "index": i}
+        views = self.views
+        origins, directions = rays_from_pose(views.poses[i], views.height, views.width, views.focal)
+        item = {"origins": origins, "directions": directions, "index": i}
         if self.views.images is not None:
             item["rgb"], item["alpha"] = self.views.images[i], self.views.alphas[i]
         if self.enhanced is not None:
@@ -324,7 +363,6 @@ class NeRFDataModule(pl.LightningDataModule):
                 views = _first(views, limit)
             self.splits[split] = views
         train = self.splits["train"]
-        self.train_origins, self.train_directions = view_rays(train)
         from nerf_lab.data.fingerprint import data_fingerprint
 
         scene_hash = None
@@ -384,17 +422,21 @@ class NeRFDataModule(pl.LightningDataModule):
     def train_views(self) -> ViewSet:
         return self.splits["train"]
 
+    def train_rays(self, index: Tensor) -> tuple[Tensor, Tensor]:
+        """Origins and directions (k, 3) of the training rays at flat pixel indices ``index`` (k,) into the
+        (n, H, W) training pixels (:func:`flat_pixel_rays`), as the batches serve them."""
+        return flat_pixel_rays(self.train_views, index)
+
     def train_dataloader(self) -> DataLoader:
-        images = self.train_views.images
+        views = self.train_views
+        images = views.images
         if self.batch_mode == "patches":
             n_rays = images.shape[0] * images.shape[1] * images.shape[2]
             per_batch = self.n_patches * self.patch_size**2
-            dataset = PatchBatches(self.train_origins, self.train_directions, images, self.patch_size,
-                                   self.n_patches, max(1, n_rays // per_batch), self.teacher_targets,
-                                   self.novel_views, self.novel_fraction)
+            dataset = PatchBatches(views, self.patch_size, self.n_patches, max(1, n_rays // per_batch),
+                                   self.teacher_targets, self.novel_views, self.novel_fraction)
             return DataLoader(dataset, batch_size=None, shuffle=False, collate_fn=_unbatched)
-        dataset = RayBatches(self.train_origins, self.train_directions, images, self.teacher_targets,
-                             self.novel_views, self.novel_fraction)
+        dataset = RayBatches(views, self.teacher_targets, self.novel_views, self.novel_fraction)
         n, height, width, _ = images.shape
         precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
         trainer = getattr(self, "trainer", None)

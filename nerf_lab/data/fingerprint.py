@@ -27,8 +27,11 @@ def data_fingerprint(train: ViewSet, scene_hash: str | None = None) -> dict[str,
     images), "scene_hash": the simulator spec's hash (None for real data)}``."""
     poses = np.round(train.poses.double().numpy(), 5) + 0.0  # + 0.0: -0.0 and 0.0 digest alike
     pixels = None
-    if train.images is not None:
-        pixels = _digest((train.images.clamp(0, 1) * 255).round().to(torch.uint8).numpy())
+    if train.images is not None:  # the digest of the (n, H, W, 3) uint8 stack, quantised one view at a time
+        digest = hashlib.sha256()
+        for image in train.images:
+            digest.update(np.ascontiguousarray((image.clamp(0, 1) * 255).round().to(torch.uint8).numpy()).tobytes())
+        pixels = digest.hexdigest()[:16]
     return {"poses": _digest(poses), "views": int(train.poses.shape[0]), "image_size": [train.height, train.width],
             "pixels": pixels, "scene_hash": scene_hash[:16] if scene_hash else None}
 

@@ -711,16 +711,20 @@ def camera_poses(spec: Mapping) -> dict[str, Tensor]:
 def scene_settings(spec: Mapping) -> dict:
     """Settings a NeRF run derives from the scene: background (None when transparent), use_viewdirs (True only
     with a view-dependent effect, i.e. ``specular``), near / far from the bounding sphere (objects, planes
-    clipped to their size, media) about the orbit target and the orbit radius."""
+    clipped to their size, media) about the orbit target and the orbit radius, and ``aabb`` (the box about
+    that sphere, 5% wider, for an occupancy grid or a hash grid)."""
     r = _resolved(spec)
     R = bounding_radius(r, include_media=True)
     radius = r["cameras"]["radius"]
     bg = r["background"]
+    target = [float(c) for c in r["cameras"]["target"]]
+    half = 1.05 * R
     return {
         "background": None if bg == "transparent" else [float(c) for c in bg],
         "use_viewdirs": "specular" in r["effects"],
         "near": float(max(NEAR_EPS, radius - R)),
         "far": float(radius + R),
+        "aabb": [c - half for c in target] + [c + half for c in target],
     }
 
 

@@ -19,7 +19,9 @@ QUALITY_ROWS = [("PSNR (dB)", "quality.test.psnr", ".2f", True), ("SSIM", "quali
                 ("train MSE", "quality.train_mse", ".5f", False)]
 COST_ROWS = [("train time (s)", "cost.train_wall_s", ".0f", False), ("steps", "cost.steps", ".0f", None),
              ("rays/s", "cost.rays_per_s", ".0f", True), ("peak RAM (MB)", "cost.peak_rss_mb", ".0f", False),
-             ("render s/image", "cost.render_s_per_image", ".3f", False), ("parameters", "cost.parameters", ".0f", None)]
+             ("render s/image", "cost.render_s_per_image", ".3f", False), ("parameters", "cost.parameters", ".0f", None),
+             ("samples/ray, train", "cost.samples_per_ray.train", ".1f", False),
+             ("samples/ray, render", "cost.samples_per_ray.render", ".1f", False)]
 EXTRA_ROWS = {
     "contrast": [("PSNR, original space", "quality.test.psnr_original", ".2f", True),
                  ("PSNR, enhanced space", "quality.test.psnr_enhanced", ".2f", True),

@@ -9,7 +9,7 @@ import torch
 from blender_layout import CAMERA_ANGLE_X, write_sphere_scene
 
 from nerf_lab.cameras import focal_from_fov
-from nerf_lab.data.blender import DatasetFormatError, load_split
+from nerf_lab.data.blender import DatasetFormatError, load_split, read_image, resize_images, target_size
 
 
 @pytest.fixture(scope="module")
@@ -42,3 +42,19 @@ def test_missing_file_and_field_name_them(lego_like, tmp_path):
     (tmp_path / "transforms_test.json").write_text(json.dumps(meta))
     with pytest.raises(DatasetFormatError, match="image './test/missing' not found"):
         load_split(tmp_path, "test")
+
+
+@pytest.mark.parametrize("resolution", [100, None, 1000])  # shrink, native size, enlarge
+def test_one_image_at_a_time_is_the_stack_resized_at_once(lego_like, resolution):
+    """Blending and resizing each image alone gives, bit for bit, what blending and resizing the split's
+    stack of full-size images at once gives."""
+    background = (0.2, 0.4, 1.0)
+    views = load_split(lego_like, "train", resolution=resolution, background=background)
+    frames = json.loads((lego_like / "transforms_train.json").read_text())["frames"]
+    rgba = torch.stack([torch.from_numpy(read_image(lego_like / f"{f['file_path']}.png", "test")) for f in frames])
+    rgb, alpha = rgba[..., :3].contiguous(), rgba[..., 3:].contiguous()
+    height, width = target_size(800, 800, resolution)
+    blended = rgb * alpha + torch.tensor(background) * (1.0 - alpha)
+    assert torch.equal(views.images, resize_images(blended, height, width).clamp(0.0, 1.0))
+    assert torch.equal(views.alphas, resize_images(alpha, height, width)[..., 0])
+    assert views.images.shape == (2, height, width, 3) and views.alphas.shape == (2, height, width)

@@ -1,0 +1,34 @@
+# Instant-NGP's NeRF (Müller et al. 2022): a multiresolution hash encoding with a one-hidden-layer density
+# MLP and a two-hidden-layer colour MLP fed the spherical harmonics of the view direction, one field and no
+# fine pass, an occupancy grid skipping empty space. Sized for a CPU: 2^17 entries per level (the paper's
+# NeRF uses 2^19) and a finest level of 512 (plenty at a working resolution of 100-400 pixels).
+field:
+  _target_: nerf_lab.fields.HashGridField
+  aabb: ${model.aabb}
+  n_levels: 16
+  n_features: 2
+  log2_table_size: 17
+  base_resolution: 16
+  max_resolution: 512
+  width: 64
+  geo_features: 15
+  color_layers: 2
+  color_width: 64
+  use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
+  density_bias: 0.0
+  method: index_select   # how the table is gathered (nerf_lab/hashgrid.py; the bench times both)
+  compile: false         # true: torch.compile the encoding (4.5x faster alone on 1 thread; README: Accuracy per second)
+  fuse_linear_relu: true
+coarse_field: ${model.field}   # the one field renders: there is no fine pass
+fine_field: null
+n_coarse: 128
+n_fine: 0
+# the paper's optimiser: Adam with beta2 0.99, epsilon 1e-15, L2 1e-6 on the MLP weights (not the table)
+lr: 1.0e-2
+adam_beta2: 0.99
+adam_eps: 1.0e-15
+weight_decay: 1.0e-6
+last_interval: far   # the background lies beyond the box
+micro_batch: 256
+occupancy: true    # skip the samples in empty space (nerf_lab/occupancy.py)
+aabb: auto         # the scene's box [x_min, y_min, z_min, x_max, y_max, z_max]; auto: from the scene

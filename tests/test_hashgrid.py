@@ -1,0 +1,200 @@
+"""The hash encoding against a direct per-point computation, its gradients against finite differences,
+the spherical harmonics' orthonormality, and the hash-grid field."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+
+from nerf_lab.fields import HashGridField, truncated_exp
+from nerf_lab.hashgrid import (
+    METHODS,
+    PRIMES,
+    HashEncoding,
+    hash_encode,
+    level_resolutions,
+    level_sizes,
+    spherical_harmonics,
+)
+
+
+def direct_encoding(point: list[float], table: torch.Tensor, resolutions: list[int], sizes: list[int]) -> torch.Tensor:
+    """One point's encoding with Python numbers: its cell's 8 corners per level, each corner's table row
+    (row-major on a dense level, the spatial hash on a hashed one) weighted trilinearly."""
+    features, offset = [], 0
+    for res, size in zip(resolutions, sizes):
+        pos = [min(max(c, 0.0), 1.0) * res for c in point]
+        base = [min(math.floor(p), res - 1) for p in pos]
+        frac = [p - b for p, b in zip(pos, base)]
+        acc = torch.zeros(table.shape[1], dtype=table.dtype)
+        for dx in (0, 1):
+            for dy in (0, 1):
+                for dz in (0, 1):
+                    x, y, z = base[0] + dx, base[1] + dy, base[2] + dz
+                    if (res + 1) ** 3 <= size:
+                        index = x + (res + 1) * y + (res + 1) ** 2 * z
+                    else:
+                        index = ((x * PRIMES[0]) ^ (y * PRIMES[1]) ^ (z * PRIMES[2])) % size
+                    weight = ((frac[0] if dx else 1 - frac[0]) * (frac[1] if dy else 1 - frac[1])
+                              * (frac[2] if dz else 1 - frac[2]))
+                    acc = acc + weight * table[offset + index]
+        features.append(acc)
+        offset += size
+    return torch.cat(features)
+
+
+def test_level_resolutions_grow_geometrically_from_base_to_max():
+    res = level_resolutions(16, 16, 2048)
+    assert res[0] == 16 and res[-1] == 2048 and len(res) == 16
+    ratios = [b / a for a, b in zip(res, res[1:])]
+    assert all(abs(r - ratios[0]) < 0.1 for r in ratios)
+    assert level_sizes([4, 100], 1000) == [125, 1000]  # 5^3 vertices fit; 101^3 do not
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_hash_encoding_matches_a_direct_per_point_computation(method):
+    torch.manual_seed(0)
+    enc = HashEncoding(n_levels=6, n_features=3, log2_table_size=10, base_resolution=2, max_resolution=64,
+                       method=method).double()
+    enc.table.data.normal_()
+    dense = [(r + 1) ** 3 <= s for r, s in zip(enc.resolutions, enc.sizes)]
+    assert any(dense) and not all(dense)  # both kinds of level are exercised
+    points = torch.cat([torch.rand(40, 3, dtype=torch.float64),
+                        torch.tensor([[0.0, 0.0, 0.0], [1.0, 1.0, 1.0], [1.0, 0.0, 0.5], [1.3, -0.2, 0.5]],
+                                     dtype=torch.float64)])  # corners, a far face, outside (clamped)
+    got = enc(points)
+    assert got.shape == (points.shape[0], 6 * 3)
+    want = torch.stack([direct_encoding(p.tolist(), enc.table.detach(), enc.resolutions, enc.sizes) for p in points])
+    torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_both_gather_methods_give_the_same_values_and_table_gradients():
+    torch.manual_seed(1)
+    enc = HashEncoding(n_levels=8, n_features=2, log2_table_size=12, base_resolution=4, max_resolution=256)
+    enc.table.data.normal_()
+    x = torch.rand(500, 3)
+    outs, grads = [], []
+    for method in METHODS:
+        enc.method = method
+        enc.table.grad = None
+        out = enc(x)
+        (out * torch.linspace(-1, 1, out.numel()).reshape(out.shape)).sum().backward()
+        outs.append(out.detach())
+        grads.append(enc.table.grad.clone())
+    torch.testing.assert_close(outs[0], outs[1], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-5, atol=1e-6)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_hash_encoding_gradients_match_finite_differences(method):
+    torch.manual_seed(2)
+    resolutions = level_resolutions(3, 2, 9)
+    sizes = level_sizes(resolutions, 2**6)  # the finest level is hashed
+    assert sizes[-1] < (resolutions[-1] + 1) ** 3
+    table = torch.randn(sum(sizes), 2, dtype=torch.float64, requires_grad=True)
+    # points away from cell faces, so that the finite differences stay inside one cell per level
+    x = (0.1 + 0.8 * torch.rand(6, 3, dtype=torch.float64)).requires_grad_(method == "index_select")
+    assert torch.autograd.gradcheck(lambda t, p: hash_encode(p, t, resolutions, sizes, method), (table, x), eps=1e-6,
+                                    atol=1e-6)
+
+
+def test_far_face_points_index_inside_the_table():
+    enc = HashEncoding(n_levels=4, n_features=2, log2_table_size=8, base_resolution=3, max_resolution=40)
+    x = torch.tensor([[1.0, 1.0, 1.0], [1.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
+    assert torch.isfinite(enc(x)).all()
+
+
+def test_spherical_harmonics_are_orthonormal_over_the_sphere():
+    torch.manual_seed(3)
+    d = torch.randn(400_000, 3, dtype=torch.float64)
+    d = d / d.norm(dim=-1, keepdim=True)
+    y = spherical_harmonics(d)
+    assert y.shape == (400_000, 16)
+    gram = 4 * math.pi * (y.T @ y) / d.shape[0]  # E[Y_i Y_j] · 4π = δ_ij
+    torch.testing.assert_close(gram, torch.eye(16, dtype=torch.float64), atol=0.03, rtol=0)
+
+
+def test_truncated_exp_is_exp_with_a_bounded_gradient():
+    x = torch.tensor([-3.0, 0.0, 2.0, 40.0], requires_grad=True)
+    y = truncated_exp(x)
+    torch.testing.assert_close(y.detach(), torch.exp(x.detach()))
+    y.sum().backward()
+    torch.testing.assert_close(x.grad, torch.exp(x.detach().clamp(max=15.0)))
+
+
+def small_field(**kw) -> HashGridField:
+    args = dict(aabb=(-1, -1, -1, 1, 1, 1), n_levels=4, n_features=2, log2_table_size=10, base_resolution=4,
+                max_resolution=32, width=16, geo_features=7, color_layers=2, color_width=16)
+    return HashGridField(**{**args, **kw})
+
+
+def test_hash_grid_field_shapes_range_and_zero_density_outside_its_box():
+    torch.manual_seed(4)
+    field = small_field()
+    positions = torch.rand(5, 7, 3) * 4 - 2  # some inside [-1, 1]^3, some outside
+    directions = torch.nn.functional.normalize(torch.randn(5, 3), dim=-1)
+    rgb, sigma = field(positions, directions)
+    assert rgb.shape == (5, 7, 3) and sigma.shape == (5, 7)
+    assert ((rgb >= 0) & (rgb <= 1)).all() and (sigma >= 0).all()
+    outside = (positions.abs() > 1).any(dim=-1)
+    assert outside.any() and (~outside).any()
+    assert (sigma[outside] == 0).all() and (sigma[~outside] > 0).all()
+    torch.testing.assert_close(field.density(positions), sigma)
+
+
+def test_hash_grid_field_packed_evaluation_equals_the_full_one():
+    torch.manual_seed(5)
+    field = small_field()
+    positions = torch.rand(4, 6, 3) * 2 - 1
+    directions = torch.nn.functional.normalize(torch.randn(4, 3), dim=-1)
+    rgb, sigma = field(positions, directions)
+    keep = torch.rand(4, 6) > 0.4
+    rays, samples = keep.nonzero(as_tuple=True)
+    rgb_p, sigma_p = field.forward_packed(positions[rays, samples], directions, rays)
+    torch.testing.assert_close(rgb_p, rgb[rays, samples])
+    torch.testing.assert_close(sigma_p, sigma[rays, samples])
+
+
+@pytest.mark.parametrize("autocast", [False, True], ids=["fp32", "bf16-mixed"])
+def test_a_few_hash_grid_training_steps_are_finite_and_lower_the_loss(autocast):
+    from nerf_lab.optim import adam
+    from nerf_lab.rendering import RaySamplingConfig, render_rays
+
+    torch.manual_seed(6)
+    field = small_field()
+    optimizer = adam(field.parameters(), lr=1e-2, betas=(0.9, 0.99), eps=1e-15, weight_decay=1e-6)
+    assert [g["weight_decay"] for g in optimizer.param_groups] == [1e-6, 0.0]  # the table is not decayed
+    assert optimizer.param_groups[1]["params"] == [field.encoding.table]
+    sampling = RaySamplingConfig(n_coarse=32, n_fine=0, near=1.0, far=5.0, last_delta=None)
+    origins = torch.tensor([[0.0, 0.0, 3.0]]).expand(64, 3)
+    directions = torch.nn.functional.normalize(torch.randn(64, 3) * 0.2 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
+    target = torch.tensor([0.9, 0.2, 0.1]).expand(64, 3)
+    losses = []
+    for _ in range(20):
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=autocast):
+            out = render_rays(field, None, origins, directions, sampling, torch.ones(3), perturb=True)
+            loss = torch.mean((out["rgb"] - target) ** 2)
+        assert torch.isfinite(loss)
+        optimizer.zero_grad()
+        loss.backward()
+        assert all(torch.isfinite(p.grad).all() for p in field.parameters() if p.grad is not None)
+        optimizer.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.5 * losses[0]
+
+
+def test_compiled_encoding_equals_the_eager_one():
+    torch.manual_seed(7)
+    eager = HashEncoding(n_levels=4, n_features=2, log2_table_size=10, base_resolution=4, max_resolution=64)
+    compiled = HashEncoding(n_levels=4, n_features=2, log2_table_size=10, base_resolution=4, max_resolution=64,
+                            compile=True)
+    compiled.table.data.copy_(eager.table.data.normal_())
+    for n in (300, 123):  # a second batch size reuses the (dynamic) compiled kernel
+        x = torch.rand(n, 3)
+        a, b = eager(x), compiled(x)
+        torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-6)
+        a.sum().backward()
+        b.sum().backward()
+    torch.testing.assert_close(eager.table.grad, compiled.table.grad, rtol=1e-5, atol=1e-5)

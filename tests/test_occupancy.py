@@ -1,0 +1,138 @@
+"""The occupancy grid on known shapes, and skipping empty space changing the render by (almost) nothing."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+import torch
+from torch import nn
+
+from nerf_lab.occupancy import OccupancyGrid, evaluate_field
+from nerf_lab.rendering import RaySamplingConfig, composite, render_rays
+
+RADIUS = 0.5
+
+
+class SphereField(nn.Module):
+    """Density 30 inside a ball of radius 0.5 about the origin, 0 outside; colour from the position."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.scale = nn.Parameter(torch.ones(()))
+        self.calls = 0
+
+    def density(self, positions: torch.Tensor) -> torch.Tensor:
+        self.calls += positions.reshape(-1, 3).shape[0]
+        return 30.0 * self.scale * (positions.norm(dim=-1) < RADIUS).float()
+
+    def forward(self, positions, directions):
+        return (positions.clamp(-1, 1) + 1) / 2 * self.scale, self.density(positions)
+
+    def forward_packed(self, points, directions, ray_index):
+        return (points.clamp(-1, 1) + 1) / 2 * self.scale, self.density(points)
+
+
+def trained_grid(resolution: int = 32, updates: int = 12) -> OccupancyGrid:
+    grid = OccupancyGrid(aabb=(-1, -1, -1, 1, 1, 1), resolution=resolution, update_every=1, warmup_steps=updates,
+                         step_size=4.0 / 64)
+    field = SphereField()
+    generator = torch.Generator().manual_seed(0)
+    for step in range(updates):
+        assert grid.update(step, field.density, generator)
+    return grid
+
+
+def cell_centres(resolution: int) -> torch.Tensor:
+    axis = (torch.arange(resolution) + 0.5) / resolution * 2 - 1
+    return torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), dim=-1).reshape(-1, 3)
+
+
+def test_the_grid_marks_the_cells_of_a_sphere_and_no_others():
+    resolution = 32
+    grid = trained_grid(resolution)
+    centres = cell_centres(resolution)
+    half_diagonal = math.sqrt(3) / resolution
+    distance = centres.norm(dim=-1)
+    inside = distance < RADIUS - half_diagonal  # the whole cell is in the ball
+    outside = distance > RADIUS + half_diagonal  # no point of the cell is
+    index, _ = grid.cell_of(centres)
+    occupied = grid.occupied[index]
+    assert occupied[inside].all()
+    assert not occupied[outside].any()
+    assert grid.active
+    ball = 4 / 3 * math.pi * RADIUS**3 / 8  # of the [-1, 1]^3 box
+    assert 0.8 * ball < grid.occupied_fraction() < 1.6 * ball
+
+
+def test_skipping_empty_cells_changes_the_render_by_little_and_evaluates_fewer_samples():
+    """A cell that the ball barely enters can be missed by the grid's one random point per visit: a ray
+    grazing it loses that sliver. Stated tolerance: mean colour change < 1e-3, the worst ray's < 0.05."""
+    grid = trained_grid(32)
+    field = SphereField()
+    torch.manual_seed(1)
+    origins = torch.tensor([0.0, 0.0, 3.0]).expand(400, 3).contiguous()
+    directions = torch.nn.functional.normalize(torch.randn(400, 3) * 0.15 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
+    sampling = RaySamplingConfig(n_coarse=64, n_fine=0, near=1.0, far=5.0, last_delta=None)
+    background = torch.ones(3)
+    full = render_rays(field, None, origins, directions, sampling, background, perturb=False)
+    calls_full = field.calls
+    field.calls = 0
+    skipped = render_rays(field, None, origins, directions, sampling, background, perturb=False, occupancy=grid)
+    hits = full["opacity"] > 0.5
+    assert hits.any() and (~hits).any()  # some rays hit the ball, some miss it
+    change = (full["rgb"] - skipped["rgb"]).abs()
+    assert change.mean() < 1e-3 and change.max() < 0.05
+    assert (full["opacity"] - skipped["opacity"]).abs().max() < 0.05
+    assert int(skipped["samples"]) == field.calls < 0.25 * calls_full
+    assert int(full["samples"]) == 400 * 64
+
+
+def test_evaluate_field_packs_the_kept_samples_and_keeps_gradients():
+    field = SphereField()
+    points = torch.rand(3, 5, 3) - 0.5
+    directions = torch.nn.functional.normalize(torch.randn(3, 3), dim=-1)
+    keep = torch.rand(3, 5) > 0.5
+    rgb, sigma, n = evaluate_field(field, points, directions, keep)
+    full_rgb, full_sigma = field(points, directions)
+    assert int(n) == int(keep.sum())
+    torch.testing.assert_close(sigma, full_sigma * keep)
+    torch.testing.assert_close(rgb, full_rgb * keep[..., None])
+    (rgb.sum() + sigma.sum()).backward()
+    assert field.scale.grad is not None and field.scale.grad != 0
+
+
+def test_nothing_kept_still_connects_the_output_to_the_parameters():
+    field = SphereField()
+    points = torch.zeros(2, 4, 3)  # dense points, but all dropped
+    rgb, sigma, n = evaluate_field(field, points, torch.tensor([[0.0, 0.0, 1.0]] * 2), torch.zeros(2, 4, dtype=torch.bool))
+    assert int(n) == 0 and (sigma == 0).all() and (rgb == 0).all()
+    out = composite(rgb, sigma, torch.linspace(1, 2, 4).expand(2, 4))
+    out["rgb"].sum().backward()  # no "does not require grad" error: a backward (and DDP's all-reduce) can run
+    assert field.scale.grad == 0
+
+
+def test_update_schedule_warm_up_and_checkpoint_state():
+    grid = OccupancyGrid(aabb=(-1, -1, -1, 1, 1, 1), resolution=8, update_every=4, warmup_steps=8, step_size=0.1)
+    field = SphereField()
+    assert not grid.active and grid.occupied.all()  # nothing is dropped before the first update
+    assert not grid.update(1, field.density)
+    assert grid.update(0, field.density) and grid.active
+    field.calls = 0
+    grid.update(4, field.density)
+    assert field.calls == 8**3  # warm-up: every cell
+    field.calls = 0
+    grid.update(8, field.density)
+    assert field.calls < 0.6 * 8**3  # afterwards: a quarter of all cells and a quarter's worth of occupied ones
+    state = grid.state_dict()
+    assert {"values", "occupied", "skipping", "aabb"} <= set(state)
+    restored = OccupancyGrid(aabb=(-1, -1, -1, 1, 1, 1), resolution=8, step_size=0.1)
+    restored.load_state_dict(state)
+    assert restored.active and torch.equal(restored.occupied, grid.occupied)
+
+
+@pytest.mark.parametrize("bad", [dict(aabb=(0, 0, 0, 1, 1)), dict(aabb=(0, 0, 0, 0, 1, 1)), dict(resolution=0),
+                                 dict(decay=0.0), dict(step_size=0.0)])
+def test_bad_grid_settings_are_refused(bad):
+    with pytest.raises(ValueError):
+        OccupancyGrid(**{"aabb": (-1, -1, -1, 1, 1, 1), **bad})
