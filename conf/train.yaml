@@ -87,5 +87,7 @@ system:
     resolution: 64
     update_every: 16
     warmup_steps: 256
-    decay: 0.95
+    # each visit multiplies a cell's value by this (nerfacc: 0.95, at a GPU's hundreds of steps a second);
+    # 0.8 lets a cell the field has emptied drop within ~5 updates (80 steps), not ~21 (336 steps)
+    decay: 0.8
     threshold: 0.01

@@ -73,7 +73,7 @@ CASES = {
     "small": Case("small 2x128, 32+32", 2, 128, (), 10, 4, True, 32, 32, micro_batch=256),
     "fast": Case("3x128, 32+32 (the fast preset's fine field)", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256),
     "fast_occupancy": Case("fast + occupancy grid", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256, occupancy=True),
-    "hashgrid": Case("hash grid (model=hashgrid), 128 + occupancy", 1, 64, (), 0, 0, True, 128, 0, micro_batch=256,
+    "hashgrid": Case("hash grid (model=hashgrid), 64 + occupancy", 1, 64, (), 0, 0, True, 64, 0, micro_batch=256,
                      field="hashgrid", occupancy=True),
 }
 
@@ -117,8 +117,8 @@ def _fields(case: Case, device: str = "cpu", fused: bool = True):
     from nerf_lab.fields import HashGridField, NeRFField
 
     if case.field == "hashgrid":
-        return HashGridField(aabb=(-2, -2, -2, 2, 2, 2), log2_table_size=17, max_resolution=512,
-                             fuse_linear_relu=fused).to(device), None
+        return HashGridField(aabb=(-2, -2, -2, 2, 2, 2), n_levels=8, n_features=4, log2_table_size=16,
+                             max_resolution=256, fuse_linear_relu=fused).to(device), None
     make = lambda: NeRFField(case.depth, case.width, case.skips, case.pos_freqs, case.dir_freqs, case.use_viewdirs,  # noqa: E731
                              fuse_linear_relu=fused)
     return make().to(device), make().to(device)

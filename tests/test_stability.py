@@ -227,6 +227,7 @@ def test_render_rays_under_every_precision_has_finite_gradients(mode):
     with region(mode):
         out = render_rays(coarse, fine, origins, directions, RaySamplingConfig(8, 8, 2.0, 6.0),
                           torch.ones(3), perturb=True)
+    assert int(out.pop("samples")) == 8 * (8 + 16)  # the field evaluations: 8 coarse, 8 + 8 fine per ray
     for key, value in out.items():  # float64 too once fields.py keeps a float64 field's outputs float64
         assert value.dtype == torch.float32 or (mode == "float64" and value.dtype == torch.float64), key
         assert torch.isfinite(value).all(), key

@@ -1,15 +1,18 @@
 # Instant-NGP's NeRF (Müller et al. 2022): a multiresolution hash encoding with a one-hidden-layer density
 # MLP and a two-hidden-layer colour MLP fed the spherical harmonics of the view direction, one field and no
-# fine pass, an occupancy grid skipping empty space. Sized for a CPU: 2^17 entries per level (the paper's
-# NeRF uses 2^19) and a finest level of 512 (plenty at a working resolution of 100-400 pixels).
+# fine pass, an occupancy grid skipping empty space. Sized for a CPU: 8 levels of 4 features (the paper's 16 of
+# 2: the same 32 encoded values from half the corner gathers, 2.2x faster forward + backward here), 2^16
+# entries per level (the paper's NeRF: 2^19), a finest level of 256 (for working resolutions of 100-400
+# pixels), 64 samples per ray.  The paper's: model.field.n_levels=16 model.field.n_features=2
+# model.field.log2_table_size=19 model.field.max_resolution=2048 model.n_coarse=128
 field:
   _target_: nerf_lab.fields.HashGridField
   aabb: ${model.aabb}
-  n_levels: 16
-  n_features: 2
-  log2_table_size: 17
+  n_levels: 8
+  n_features: 4
+  log2_table_size: 16
   base_resolution: 16
-  max_resolution: 512
+  max_resolution: 256
   width: 64
   geo_features: 15
   color_layers: 2
@@ -21,7 +24,7 @@ field:
   fuse_linear_relu: true
 coarse_field: ${model.field}   # the one field renders: there is no fine pass
 fine_field: null
-n_coarse: 128
+n_coarse: 64
 n_fine: 0
 # the paper's optimiser: Adam with beta2 0.99, epsilon 1e-15, L2 1e-6 on the MLP weights (not the table)
 lr: 1.0e-2
