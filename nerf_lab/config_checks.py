@@ -32,7 +32,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, ListConfig, OmegaConf
 
 from nerf_lab.errors import UserInputError
 
@@ -119,6 +119,17 @@ def _numbers(node: Any, prefix: str) -> list[tuple[str, float]]:
     return [(prefix[:-1], node)] if isinstance(node, float) else []
 
 
+def _box(value: Any) -> str | None:
+    """A scene box [x_min, y_min, z_min, x_max, y_max, z_max] with each max above its min, or ``auto``."""
+    if value == "auto":
+        return None
+    values = list(value) if isinstance(value, (list, tuple, ListConfig)) else None
+    if values is None or len(values) != 6 or not all(_is_number(v) for v in values) \
+            or any(hi <= lo for lo, hi in zip(values[:3], values[3:])):
+        return "auto or [x_min, y_min, z_min, x_max, y_max, z_max] with each max above its min"
+    return None
+
+
 def check_values(cfg: DictConfig) -> None:
     """Every config value this module knows a range for; all bad ones in one :class:`UserInputError`."""
     problems = _Problems(cfg)
@@ -139,6 +150,19 @@ def check_values(cfg: DictConfig) -> None:
             for size in ("width", "depth"):
                 problems.check(f"{field}.{size}", _whole_at_least(1))
     problems.check("system.micro_batch", _whole_at_least(1))
+    # the scene box (an occupancy grid's, a hash grid's) and the occupancy grid
+    problems.check("model.aabb", _box)
+    if OmegaConf.select(cfg, "system.occupancy", default=False):
+        for key in ("resolution", "update_every"):
+            problems.check(f"system.occupancy_grid.{key}", _whole_at_least(1))
+        problems.check("system.occupancy_grid.decay", lambda v: None if _is_number(v) and 0 < v <= 1 else "in (0, 1]")
+        problems.check("system.occupancy_grid.threshold", _positive_number)
+    for field in ("system.coarse_field", "system.fine_field"):
+        if isinstance(OmegaConf.select(cfg, field), DictConfig) and "log2_table_size" in OmegaConf.select(cfg, field):
+            problems.check(f"{field}.n_levels", _whole_at_least(1))
+            problems.check(f"{field}.n_features", _whole_at_least(1))
+            problems.check(f"{field}.log2_table_size",
+                           lambda v: None if _is_whole(v) and 1 <= v <= 30 else "a whole number in 1..30")
     if OmegaConf.select(cfg, "system.render_chunk") != "auto":
         problems.check("system.render_chunk", _whole_at_least(1))
     problems.check("optimizer.lr", _positive_number)

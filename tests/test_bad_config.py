@@ -95,6 +95,12 @@ BAD_VALUES = [
     (["data.far=inf"], "data.far=inf: expected a finite number"),
     (["loss=ssim", "data.patch_size=0"], "data.patch_size=0: expected a whole number >= 1"),
     (["data.batch_mode=pixels"], "data.batch_mode='pixels': expected 'rays' or 'patches'"),
+    (["model.aabb=[0,0,0,1,1]"], "model.aabb=[0, 0, 0, 1, 1]: expected auto or [x_min, y_min, z_min, x_max"),
+    (["model.aabb=[0,0,0,1,0,1]"], "model.aabb=[0, 0, 0, 1, 0, 1]: expected auto or [x_min"),
+    (["model.occupancy=true", "system.occupancy_grid.resolution=0"],
+     "system.occupancy_grid.resolution=0: expected a whole number >= 1"),
+    (["model.occupancy=true", "system.occupancy_grid.decay=1.5"], "system.occupancy_grid.decay=1.5: expected in (0, 1]"),
+    (["model=hashgrid", "model.field.log2_table_size=40"], "model.field.log2_table_size=40: expected a whole number in 1..30"),
 ]
 
 
@@ -175,7 +181,7 @@ def test_an_unknown_scene_lists_the_library(tmp_path, capsys):
     assert ", ".join(scene_names()) in err
     # with every scene value given, the check names the key
     cfg = tiny(tmp_path, "data.scene=nosuch", "data.near=2.0", "data.far=6.0", "data.background=[1,1,1]",
-               "model.field.use_viewdirs=true")
+               "model.field.use_viewdirs=true", "model.aabb=[-1,-1,-1,1,1,1]")
     with pytest.raises(UserInputError) as err:
         check_values(cfg)
     assert one_line(err).startswith(f"data.scene='nosuch': expected one of {', '.join(scene_names())} or a scene")
