@@ -7,7 +7,8 @@ Trains every preset × scene × seed as its own ``python train.py`` process (``-
 ``--threads`` CPU threads) into ``OUT/<preset>_<scene>_s<seed>/``, then prints a markdown table of the final
 test PSNR per seed and whether the collapse guard saw a collapse in any attempt. Each finished job's
 figures go into ``--results`` (JSON, one record per job, written after every job); a job already there or
-with a metrics.json in its dir is not trained again, so an interrupted matrix picks up where it stopped and
+with a finished (``ok``) metrics.json in its dir is not trained again (an interrupted or failed attempt's dir
+is set aside as ``<name>.<status>-<k>`` and the job runs afresh), so an interrupted matrix picks up where it stopped and
 ``--table-only`` prints the table of what is there. A scene is a simulator scene's name or ``name=DIR`` for a Blender-format
 dir (``data=blender``, at ``--real-resolution``).
 
@@ -50,6 +51,12 @@ def scene_overrides(scene: str, real_resolution: int) -> tuple[str, list[str]]:
 def run_job(name: str, overrides: list[str], out: Path, threads: int, steps: int) -> dict:
     run_dir = out / name
     metrics_path = run_dir / "metrics.json"
+    previous = read_metrics(run_dir) if metrics_path.is_file() else None
+    if previous is not None and previous.get("status") != "ok":  # an interrupted or failed attempt: set aside
+        attempt = 1
+        while (aside := out / f"{name}.{previous.get('status')}-{attempt}").exists():
+            attempt += 1
+        run_dir.rename(aside)
     if not metrics_path.is_file():
         run_dir.mkdir(parents=True, exist_ok=True)
         env = {**os.environ, "OMP_NUM_THREADS": str(threads), "MKL_NUM_THREADS": str(threads)}
@@ -62,8 +69,9 @@ def run_job(name: str, overrides: list[str], out: Path, threads: int, steps: int
             return {"name": name, "status": f"failed (exit {code}, see {run_dir / 'stdout.log'})"}
     metrics = read_metrics(run_dir)
     guard, cost = metrics.get("collapse_guard", {}), metrics.get("cost", {})
-    return {"name": name, "status": metrics.get("status"), "max_steps": steps, "psnr": metrics["quality"]["test"].get("psnr"),
-            "ssim": metrics["quality"]["test"].get("ssim"), "collapse_detected": guard.get("collapse_detected"),
+    test = (metrics.get("quality") or {}).get("test") or {}  # none for a run that failed or was stopped
+    return {"name": name, "status": metrics.get("status"), "max_steps": steps, "psnr": test.get("psnr"),
+            "ssim": test.get("ssim"), "collapse_detected": guard.get("collapse_detected"),
             "restarts": guard.get("restarts"), "fg_background_share": (guard.get("last_check") or {}).get(
                 "fg_background_share"), "steps": cost.get("steps"), "train_wall_s": cost.get("train_wall_s"),
             "rays_per_s": cost.get("rays_per_s")}
