@@ -25,11 +25,12 @@ class OccupancyGrid(nn.Module):
 
     ``step_size`` is the sample interval the opacity is measured over (the system passes its coarse
     spacing, (far − near) / n_coarse). The grid's state (per-cell values, occupancy, whether it skips yet)
-    is in buffers, so it is saved in checkpoints and moves with the module.
+    is in buffers, so it is saved in checkpoints and moves with the module. ``chunk``: points per density
+    call in an update (16,384: one hash-grid update's peak RSS rose 118 MB where 65,536 took 395 MB).
     """
 
     def __init__(self, aabb: Sequence[float], resolution: int = 64, update_every: int = 16, warmup_steps: int = 256,
-                 decay: float = 0.95, threshold: float = 0.01, step_size: float = 0.1, chunk: int = 65536) -> None:
+                 decay: float = 0.8, threshold: float = 0.01, step_size: float = 0.1, chunk: int = 16384) -> None:
         super().__init__()
         aabb = [float(v) for v in aabb]
         if len(aabb) != 6 or any(hi <= lo for lo, hi in zip(aabb[:3], aabb[3:])):
