@@ -9,11 +9,10 @@ interpolated. The levels' outputs are concatenated: (N, L·F).
 
 The cost on a CPU is the gather and its backward (a scatter-add into the table). ``method`` picks how:
 ``index_select`` (a row gather, multiply and sum; its backward is ``index_add_`` into the table) or
-``embedding_bag`` (one fused gather + weighted sum per (level, point) bag). ``compile=True`` runs it through
-``torch.compile``, which fuses the index arithmetic into one loop (4.5× faster forward + backward here). ``table[idx]`` (advanced
-indexing) is not offered: its gather is 2× and its backward (``index_put_`` with accumulation) 4× slower
-than ``index_select``'s here. ``python -m nerf_lab.bench --cases
-hashgrid`` times the encoding both ways (README: Performance).
+``embedding_bag`` (one fused gather + weighted sum per (level, point) bag). ``table[idx]`` (advanced
+indexing) is not offered: its backward, ``index_put_`` with accumulation, was 4× slower than
+``index_add_`` here. ``compile=True`` runs the encoding through ``torch.compile``, which fuses the index
+arithmetic (4.5× faster forward + backward alone on one thread; README: Accuracy per second).
 """
 
 from __future__ import annotations
