@@ -25,9 +25,14 @@ def camera_directions(height: int, width: int, focal: float, dtype: torch.dtype 
     Returns:
         dirs: (height, width, 3), with z = -1.
     """
-    j, i = torch.meshgrid(
-        torch.arange(height, dtype=dtype) + 0.5, torch.arange(width, dtype=dtype) + 0.5, indexing="ij"
-    )
+    rows, cols = torch.meshgrid(torch.arange(height, dtype=dtype), torch.arange(width, dtype=dtype), indexing="ij")
+    return pixel_directions(rows, cols, height, width, focal)
+
+
+def pixel_directions(row: Tensor, col: Tensor, height: int, width: int, focal: float) -> Tensor:
+    """Unnormalised camera-space directions through the centres of pixels (``row``, ``col``), any shape
+    (...) of the same floating dtype -> (..., 3), with z = -1."""
+    j, i = row + 0.5, col + 0.5
     return torch.stack([(i - 0.5 * width) / focal, -(j - 0.5 * height) / focal, -torch.ones_like(i)], dim=-1)
 
 
@@ -64,8 +69,7 @@ def pixel_rays(c2w: Tensor, view: Tensor, row: Tensor, col: Tensor, height: int,
     """
     assert c2w.shape[-2:] in ((3, 4), (4, 4)), f"c2w must be (n,3,4) or (n,4,4), got {tuple(c2w.shape)}"
     c2w = c2w.to(torch.float64)[view]
-    j, i = row.to(torch.float64) + 0.5, col.to(torch.float64) + 0.5
-    dirs_cam = torch.stack([(i - 0.5 * width) / focal, -(j - 0.5 * height) / focal, -torch.ones_like(i)], dim=-1)
+    dirs_cam = pixel_directions(row.to(torch.float64), col.to(torch.float64), height, width, focal)
     dirs = (c2w[:, :3, :3] @ dirs_cam[:, :, None])[:, :, 0]
     dirs = dirs / dirs.norm(dim=-1, keepdim=True)
     return c2w[:, :3, 3].float().contiguous(), dirs.float().contiguous()

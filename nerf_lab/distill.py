@@ -120,7 +120,7 @@ class Teacher:
         self.system.eval()
         out = render_image(self.system.coarse_field, self.system.fine_field, origins, directions,
                            self.system.sampling, self.system.background, chunk=chunk,
-                           skip_empty_below=skip_empty_below, occupancy=getattr(self.system, "occupancy", None))
+                           skip_empty_below=skip_empty_below, occupancy=self.system.occupancy)
         self.rays_rendered += origins.reshape(-1, 3).shape[0]
         return out
 

@@ -170,8 +170,8 @@ class HashGridField(nn.Module):
     Positions are normalised to [0, 1]³ over the box ``aabb`` (x_min, y_min, z_min, x_max, y_max, z_max);
     outside it the density is 0 (the scene is declared inside). The direction's part of the colour MLP's
     first layer is computed once per ray. With ``compile`` the encoding runs through ``torch.compile``
-    (4.5× faster forward + backward on this CPU; the first call pays ~13 s of compiling; where compiling
-    fails it warns and runs eagerly).
+    (4.5× faster forward + backward alone on one thread here, far slower beside other busy processes, so
+    off by default; the first call pays ~13 s of compiling; where compiling fails it warns and runs eagerly).
     """
 
     def __init__(
@@ -194,10 +194,9 @@ class HashGridField(nn.Module):
     ) -> None:
         super().__init__()
         from nerf_lab.hashgrid import HashEncoding
+        from nerf_lab.occupancy import checked_box
 
-        aabb = [float(v) for v in aabb]
-        if len(aabb) != 6 or any(hi <= lo for lo, hi in zip(aabb[:3], aabb[3:])):
-            raise ValueError(f"aabb must be [x_min, y_min, z_min, x_max, y_max, z_max] with max > min, got {aabb}")
+        aabb = checked_box(aabb)
         if width < 1 or geo_features < 0 or color_layers < 1 or color_width < 1:
             raise ValueError(f"need width, color_width, color_layers >= 1 and geo_features >= 0, got {width}, "
                              f"{color_width}, {color_layers}, {geo_features}")
@@ -218,9 +217,9 @@ class HashGridField(nn.Module):
 
     def _geometry(self, points: Tensor) -> tuple[Tensor, Tensor]:
         """(N, 3) positions -> sigma (N,) float32 >= 0 (0 outside the box), features (N, geo_features)."""
-        lo, hi = self.aabb[:3], self.aabb[3:]
-        unit = (points.float() - lo) / (hi - lo)
-        inside = ((unit >= 0) & (unit <= 1)).all(dim=-1)
+        from nerf_lab.occupancy import box_coordinates
+
+        unit, inside = box_coordinates(points, self.aabb)
         h = linear_relu(self.encoding(unit), self.density_hidden, fused=self.fuse_linear_relu)
         out = self.density_out(h)
         sigma = truncated_exp(_at_least_float32(out[:, 0])) * inside

@@ -20,6 +20,34 @@ import torch
 from torch import Tensor, nn
 
 
+def checked_box(aabb: Sequence[float]) -> list[float]:
+    """A scene box (x_min, y_min, z_min, x_max, y_max, z_max) as floats; ValueError unless each max > min."""
+    aabb = [float(v) for v in aabb]
+    if len(aabb) != 6 or any(hi <= lo for lo, hi in zip(aabb[:3], aabb[3:])):
+        raise ValueError(f"aabb must be [x_min, y_min, z_min, x_max, y_max, z_max] with max > min, got {aabb}")
+    return aabb
+
+
+def box_coordinates(points: Tensor, aabb: Tensor) -> tuple[Tensor, Tensor]:
+    """Points in the box's unit coordinates and whether they lie inside it.
+
+    Args:
+        points: (..., 3); aabb: (6,) (x_min, y_min, z_min, x_max, y_max, z_max).
+
+    Returns:
+        unit (..., 3) float32, in [0, 1] inside the box; inside (...) bool.
+    """
+    lo, hi = aabb[:3], aabb[3:]
+    unit = (points.float() - lo) / (hi - lo)
+    return unit, ((unit >= 0) & (unit <= 1)).all(dim=-1)
+
+
+def kept_samples(occupancy: "OccupancyGrid | None", points: Tensor) -> Tensor | None:
+    """Which samples (R, S, 3) an occupancy grid keeps, (R, S) bool; None (every sample) without a grid or
+    before its first update."""
+    return occupancy.occupied_at(points) if occupancy is not None and occupancy.active else None
+
+
 class OccupancyGrid(nn.Module):
     """A ``resolution``³ grid over the box ``aabb`` = (x_min, y_min, z_min, x_max, y_max, z_max).
 
@@ -32,9 +60,7 @@ class OccupancyGrid(nn.Module):
     def __init__(self, aabb: Sequence[float], resolution: int = 64, update_every: int = 16, warmup_steps: int = 256,
                  decay: float = 0.8, threshold: float = 0.01, step_size: float = 0.1, chunk: int = 16384) -> None:
         super().__init__()
-        aabb = [float(v) for v in aabb]
-        if len(aabb) != 6 or any(hi <= lo for lo, hi in zip(aabb[:3], aabb[3:])):
-            raise ValueError(f"aabb must be [x_min, y_min, z_min, x_max, y_max, z_max] with max > min, got {aabb}")
+        aabb = checked_box(aabb)
         if resolution < 1 or update_every < 1 or warmup_steps < 0 or not 0 < decay <= 1 or threshold <= 0 or step_size <= 0:
             raise ValueError("occupancy grid: need resolution >= 1, update_every >= 1, warmup_steps >= 0, "
                              f"0 < decay <= 1, threshold > 0, step_size > 0; got {resolution}, {update_every}, "
@@ -64,9 +90,7 @@ class OccupancyGrid(nn.Module):
         Returns:
             index (...) long in [0, resolution³) (clamped for points outside); inside (...) bool.
         """
-        lo, hi = self.aabb[:3], self.aabb[3:]
-        unit = (points.float() - lo) / (hi - lo)  # (..., 3) in [0, 1] inside the box
-        inside = ((unit >= 0) & (unit <= 1)).all(dim=-1)
+        unit, inside = box_coordinates(points, self.aabb)
         cell = (unit * self.resolution).long().clamp(0, self.resolution - 1)
         index = (cell[..., 0] * self.resolution + cell[..., 1]) * self.resolution + cell[..., 2]
         return index, inside
@@ -132,13 +156,11 @@ def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: T
         rgb (R, S, 3) or None; sigma (R, S); evaluated: () long, the samples the field ran on.
     """
     n_rays, n_samples = points.shape[:2]
-    if keep is None:
+    if keep is None or not hasattr(field, "forward_packed"):
         rgb, sigma = field(points, directions) if with_rgb else (None, field.density(points))
+        if keep is not None:
+            sigma, rgb = sigma * keep, None if rgb is None else rgb * keep[..., None]
         return rgb, sigma, torch.tensor(n_rays * n_samples)
-    if not hasattr(field, "forward_packed"):
-        rgb, sigma = field(points, directions) if with_rgb else (None, field.density(points))
-        sigma = sigma * keep
-        return (None if rgb is None else rgb * keep[..., None]), sigma, torch.tensor(n_rays * n_samples)
     ray_index, sample_index = keep.nonzero(as_tuple=True)
     scale = 1.0
     if ray_index.numel() == 0:

@@ -38,11 +38,10 @@ def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int
     focal = focal_from_fov(float(meta["camera_angle_x"]), width)
     out_dir = Path(out_dir)
     renders, seconds = [], []
-    device = next(system.parameters()).device.type
     for k, frame in enumerate(meta["frames"]):
         origins, directions = rays_from_pose(torch.tensor(frame["transform_matrix"]), height, width, focal)
         start = time.perf_counter()
-        with precision_context(precision, device):
+        with precision_context(precision, system.device.type):
             out = system.render_views(origins, directions)
         seconds.append(round(time.perf_counter() - start, 3))
         renders.append((Path(frame.get("file_path", f"r_{k}")).name or f"r_{k}", out))

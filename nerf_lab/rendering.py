@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-from nerf_lab.occupancy import evaluate_field
+from nerf_lab.occupancy import evaluate_field, kept_samples
 from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
 
 #: Densities above this are clamped (documented limit): sigma * delta stays finite in float32 for any
@@ -124,10 +124,9 @@ def render_rays(
         evaluations these rays took, both passes.
     """
     n_rays = origins.shape[0]
-    skip = occupancy is not None and occupancy.active
     t_coarse = stratified_samples(n_rays, sampling.n_coarse, sampling.near, sampling.far, perturb, origins.device)
     points = origins[:, None, :] + directions[:, None, :] * t_coarse[..., None]
-    rgb, sigma, samples = evaluate_field(coarse_field, points, directions, occupancy.occupied_at(points) if skip else None,
+    rgb, sigma, samples = evaluate_field(coarse_field, points, directions, kept_samples(occupancy, points),
                                          with_rgb=coarse_rgb or fine_field is None)
     coarse = composite(rgb, sigma, t_coarse, background, sampling.last_interval(t_coarse))
     out = {f"{k}_coarse": v for k, v in coarse.items() if k != "weights"}
@@ -139,7 +138,7 @@ def render_rays(
     t_importance = pdf_samples(t_mid, coarse["weights"][:, 1:-1], sampling.n_fine, deterministic=not perturb)
     t_fine = torch.sort(torch.cat([t_coarse, t_importance], dim=-1), dim=-1).values
     points = origins[:, None, :] + directions[:, None, :] * t_fine[..., None]
-    rgb, sigma, fine_samples = evaluate_field(fine_field, points, directions, occupancy.occupied_at(points) if skip else None)
+    rgb, sigma, fine_samples = evaluate_field(fine_field, points, directions, kept_samples(occupancy, points))
     fine = composite(rgb, sigma, t_fine, background, sampling.last_interval(t_fine))
     out.update({k: v for k, v in fine.items() if k != "weights"})
     out["samples"] = samples + fine_samples
@@ -204,8 +203,7 @@ def _render_skipping_empty(coarse_field, fine_field, origins: Tensor, directions
     ``samples`` ()."""
     t = stratified_samples(origins.shape[0], sampling.n_coarse, sampling.near, sampling.far, False, origins.device)
     points = origins[:, None, :] + directions[:, None, :] * t[..., None]
-    keep = occupancy.occupied_at(points) if occupancy is not None and occupancy.active else None
-    _, sigma, samples = evaluate_field(coarse_field, points, directions, keep, with_rgb=False)
+    _, sigma, samples = evaluate_field(coarse_field, points, directions, kept_samples(occupancy, points), with_rgb=False)
     coarse = composite(None, sigma, t, None, sampling.last_interval(t))
     opacity, depth = coarse["opacity"].float(), coarse["depth"].float()
     bg = torch.zeros(3, device=origins.device) if background is None else background.to(origins.device).float()

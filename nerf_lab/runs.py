@@ -142,19 +142,14 @@ def load_system(path: str | Path, checkpoint: str | Path | None = None):
 
 
 def precision_context(precision: str | int | None, device: str = "cpu"):
-    """The autocast region a run trained under, for rendering it as it was trained and tested:
-    ``bf16-mixed`` → bfloat16 autocast, ``16-mixed`` → float16 (CUDA only; bfloat16 on the CPU, which has no
-    fast float16), anything else (``32``, ``32-true``, None) → no autocast."""
-    import contextlib
-
-    import torch
+    """The region a run's forward passes ran in under its ``trainer.precision``, from Lightning's own
+    precision plugin, for rendering it as it was trained and tested: autocast for ``bf16-mixed`` and
+    ``16-mixed``, nothing for anything else (``32``, ``32-true``, None)."""
+    from lightning.pytorch.plugins.precision import MixedPrecision, Precision
 
     precision = str(precision or "32")
-    if precision.startswith("bf16"):
-        return torch.autocast(device_type=device, dtype=torch.bfloat16)
-    if precision.startswith("16"):
-        return torch.autocast(device_type=device, dtype=torch.float16 if device == "cuda" else torch.bfloat16)
-    return contextlib.nullcontext()
+    plugin = MixedPrecision(precision, device) if precision in ("bf16-mixed", "16-mixed") else Precision()
+    return plugin.forward_context()
 
 
 def read_metrics(run_dir: str | Path) -> dict | None:

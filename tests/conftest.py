@@ -40,3 +40,15 @@ def compose_train(overrides: list[str], output_dir: Path) -> DictConfig:
 @pytest.fixture
 def tiny_cfg(tmp_path, scene_cache) -> DictConfig:
     return compose_train([*TINY, f"paths.cache_dir={scene_cache}"], tmp_path / "run")
+
+
+def run_with_recipe(overrides: list[str], out: Path, scene_cache: Path) -> dict:
+    """A run as train.py makes it, with its recipe in ``.hydra/config.yaml`` (what ``load_system`` and a
+    distillation's teacher read): ``{"metrics": ..., "system": ..., "trainer": ..., ...}``."""
+    from nerf_lab.run import train
+
+    cfg = compose_train([*overrides, f"paths.cache_dir={scene_cache}"], out)
+    (out / ".hydra").mkdir(parents=True, exist_ok=True)
+    OmegaConf.save(cfg, out / ".hydra" / "config.yaml")
+    metrics, objects = train(cfg)
+    return {"metrics": metrics, **objects}

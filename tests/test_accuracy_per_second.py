@@ -8,10 +8,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from omegaconf import OmegaConf
-
-from conftest import TINY, compose_train
-from nerf_lab.run import train
+from conftest import TINY, run_with_recipe
 from nerf_lab.runs import load_system
 
 QUICK = [*TINY, "data.resolution=24", "system.lpips_nets=[]", "system.turntable_frames=0",
@@ -25,11 +22,7 @@ OCCUPANCY = ["model.occupancy=true", "system.occupancy_grid.update_every=1", "sy
 
 
 def train_run(overrides: list[str], out: Path, scene_cache: Path) -> dict:
-    cfg = compose_train([*QUICK, *overrides, f"paths.cache_dir={scene_cache}"], out)
-    (out / ".hydra").mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(cfg, out / ".hydra" / "config.yaml")
-    metrics, objects = train(cfg)
-    return {"metrics": metrics, **objects}
+    return run_with_recipe([*QUICK, *overrides], out, scene_cache)
 
 
 @pytest.mark.parametrize("precision", ["32-true", "bf16-mixed"])

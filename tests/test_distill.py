@@ -10,11 +10,10 @@ import pytest
 import torch
 from omegaconf import OmegaConf
 
-from conftest import TINY, compose_train
+from conftest import TINY, run_with_recipe
 from nerf_lab.distill import DistillObjective, Distillation, Teacher, camera_band, novel_poses
 from nerf_lab.errors import UserInputError
 from nerf_lab.rendering import render_rays
-from nerf_lab.run import train
 from nerf_lab.runs import load_system
 
 QUICK = [*TINY, "data.resolution=32", "system.lpips_nets=[]", "system.turntable_frames=0", "callbacks.collapse_guard=null"]
@@ -22,11 +21,7 @@ QUICK = [*TINY, "data.resolution=32", "system.lpips_nets=[]", "system.turntable_
 
 def train_run(overrides: list[str], out: Path, scene_cache: Path) -> dict:
     """A run as train.py makes it: with its recipe in .hydra/config.yaml."""
-    cfg = compose_train([*QUICK, *overrides, f"paths.cache_dir={scene_cache}"], out)
-    (out / ".hydra").mkdir(parents=True, exist_ok=True)
-    OmegaConf.save(cfg, out / ".hydra" / "config.yaml")
-    metrics, objects = train(cfg)
-    return {"metrics": metrics, **objects}
+    return run_with_recipe([*QUICK, *overrides], out, scene_cache)
 
 
 @pytest.fixture(scope="module")
