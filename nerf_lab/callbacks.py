@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import logging
 import resource
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -303,9 +305,12 @@ class InterruptCheckpoint(pl.Callback):
     """On Ctrl-C (SIGINT) or SIGTERM during fit, save ``<checkpoints>/last.ckpt`` at the step reached and
     write ``metrics.json`` with ``status: interrupted``, the step and the command that resumes the run.
 
-    Lightning turns SIGTERM into an exception at the next batch boundary and SIGINT into KeyboardInterrupt;
-    both reach ``on_exception``. SIGKILL cannot be caught: a killed run keeps its last periodic checkpoint
-    (``callbacks.model_checkpoint.every_n_train_steps``).
+    Lightning turns SIGTERM into an exception at the next batch boundary. SIGINT is deferred the same way:
+    during fit, the first Ctrl-C only sets a flag and the next batch boundary raises KeyboardInterrupt there
+    (a second Ctrl-C raises at once). Python's own handler raises wherever the interpreter is, and a
+    KeyboardInterrupt raised inside a finalizer or a weakref callback is printed as "Exception ignored" and
+    lost, so the run would train on. Both exceptions reach ``on_exception``. SIGKILL cannot be caught: a killed
+    run keeps its last periodic checkpoint (``callbacks.model_checkpoint.every_n_train_steps``).
 
     Under DDP only rank 0 saves and writes, without the barrier of ``trainer.save_checkpoint``: the other
     ranks may not reach this hook, or not at the same step (the weights are the same on every rank)."""
@@ -313,10 +318,47 @@ class InterruptCheckpoint(pl.Callback):
     def __init__(self, filename: str = "last.ckpt") -> None:
         self.filename = filename
         self.saved: Path | None = None
+        self.sigint_received = False
+        self._previous_handler = None
+
+    def _on_sigint(self, signum, frame) -> None:
+        if self.sigint_received:  # a second Ctrl-C: stop now
+            raise KeyboardInterrupt
+        self.sigint_received = True
+
+    def _restore_handler(self) -> None:
+        if self._previous_handler is not None:
+            signal.signal(signal.SIGINT, self._previous_handler)
+            self._previous_handler = None
+
+    def _raise_if_interrupted(self) -> None:
+        if self.sigint_received:
+            self._restore_handler()
+            raise KeyboardInterrupt
+
+    def on_fit_start(self, trainer, pl_module) -> None:
+        self.sigint_received = False
+        if threading.current_thread() is threading.main_thread() and \
+                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous_handler = signal.signal(signal.SIGINT, self._on_sigint)
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:
+        self._raise_if_interrupted()
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        self._raise_if_interrupted()
+
+    def on_validation_batch_end(self, trainer, pl_module, outputs, batch, batch_idx, dataloader_idx=0) -> None:
+        self._raise_if_interrupted()
+
+    def on_fit_end(self, trainer, pl_module) -> None:
+        self._raise_if_interrupted()  # a Ctrl-C after the last batch still stops the run before its test pass
+        self._restore_handler()
 
     def on_exception(self, trainer, pl_module, exception: BaseException) -> None:
         from lightning.pytorch.utilities.exceptions import SIGTERMException
 
+        self._restore_handler()
         if not isinstance(exception, (KeyboardInterrupt, SIGTERMException)) or trainer.state.fn != "fit":
             return
         which = "SIGTERM" if isinstance(exception, SIGTERMException) else "Ctrl-C (SIGINT)"

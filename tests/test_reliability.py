@@ -189,6 +189,48 @@ def test_a_signal_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path, scene
     assert first_piece > 0 and done["cost"]["train_wall_s"] > first_piece
 
 
+class SignalsOnCollect:
+    """An object whose finalizer sends this process SIGINT: Python's own handler would raise the
+    KeyboardInterrupt inside ``__del__``, where it is printed as "Exception ignored" and lost."""
+
+    def __del__(self) -> None:
+        os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_a_ctrl_c_that_lands_in_a_finalizer_still_stops_the_fit_at_the_next_batch():
+    from nerf_lab.callbacks import InterruptCheckpoint
+
+    guard = InterruptCheckpoint()
+    guard.on_fit_start(None, None)
+    try:
+        assert signal.getsignal(signal.SIGINT) == guard._on_sigint
+        SignalsOnCollect()  # collected at once: the signal arrives inside its finalizer
+        time.sleep(0.01)
+        assert guard.sigint_received
+        with pytest.raises(KeyboardInterrupt):
+            guard.on_train_batch_end(None, None, None, None, 0)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # a later Ctrl-C acts at once
+    finally:
+        guard._restore_handler()
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
+def test_a_second_ctrl_c_stops_at_once_and_a_finished_fit_gives_the_handler_back():
+    from nerf_lab.callbacks import InterruptCheckpoint
+
+    guard = InterruptCheckpoint()
+    guard.on_fit_start(None, None)
+    try:
+        guard._on_sigint(signal.SIGINT, None)
+        with pytest.raises(KeyboardInterrupt):
+            guard._on_sigint(signal.SIGINT, None)
+    finally:
+        guard._restore_handler()
+    guard.on_fit_start(None, None)
+    guard.on_fit_end(None, None)  # no Ctrl-C: the fit ends and Python's handler is back for the test pass
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+
+
 @pytest.mark.parametrize("precision", ["32-true", "bf16-mixed"])
 def test_the_same_seed_gives_the_same_metrics(tmp_path, scene_cache, precision):
     from conftest import compose_train
