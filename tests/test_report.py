@@ -94,3 +94,30 @@ def test_pareto_front_keeps_the_runs_nothing_beats():
 def test_a_report_of_nothing_is_a_one_line_error(tmp_path):
     done = run_cli(["-m", "nerf_lab.report", str(tmp_path)], ROOT, Path("."))
     assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_one_experiment_on_two_scenes_makes_two_tables_and_the_machine_is_named(sweeps, tmp_path):
+    import shutil
+
+    from nerf_lab.report import by_experiment, collect_runs, machines_line
+
+    elsewhere = tmp_path / "zoo_mic"
+    shutil.copytree(sweeps["zoo"], elsewhere)
+    for run in elsewhere.iterdir():
+        if (run / "metrics.json").is_file():
+            metrics = json.loads((run / "metrics.json").read_text())
+            metrics["config"]["data"].update(root="/data/mic", resolution=100)
+            metrics["cost"]["machine"]["cpu"] = "Another CPU"
+            (run / "metrics.json").write_text(json.dumps(metrics))
+    groups = by_experiment(collect_runs([sweeps["zoo"], elsewhere]))
+    assert set(groups) == {"loss_zoo (default)", "loss_zoo (mic at 100 px)"}
+    assert all(experiment == "loss_zoo" and len(runs) == 4 for experiment, runs in groups.values())
+    here = groups["loss_zoo (default)"][1]
+    assert machines_line(here).startswith("Machine: ") and "threads" in machines_line(here)
+    mixed = machines_line([*here, *groups["loss_zoo (mic at 100 px)"][1]])
+    assert "Runs from different machines" in mixed and "Another CPU" in mixed
+    done = run_cli(["-m", "nerf_lab.report", str(sweeps["zoo"]), str(elsewhere), "--out", str(tmp_path / "report")],
+                   ROOT, Path("."))
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert (tmp_path / "report" / "loss_zoo_mic_at_100_px.csv").is_file()
+    assert "## loss_zoo (mic at 100 px)" in (tmp_path / "report" / "index.md").read_text()

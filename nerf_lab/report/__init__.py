@@ -4,9 +4,10 @@ trains nothing.
     python -m nerf_lab.report RUN_OR_SWEEP_DIR [...] [--out report/]
     python -m nerf_lab.report RUN_OR_SWEEP_DIR [...] --table      # the tables on stdout, nothing written
 
-Writes into ``--out``: per experiment ``<experiment>.md`` and ``<experiment>.csv`` (a row per metric, a
-column per setting, cost rows beneath, mean ± std over seeds, the seed report's figures and conclusions
-beside), the plots ``psnr_vs_time.png`` (with the Pareto frontier), ``learning_curves.png``,
+Writes into ``--out``: per experiment (and scene, where one experiment ran on several) ``<experiment>.md``
+and ``<experiment>.csv`` (a row per metric, a column per setting, cost rows beneath, mean ± std over seeds,
+the seed report's figures and conclusions beside, the machine the runs ran on and a warning where they
+differ), the plots ``psnr_vs_time.png`` (with the Pareto frontier), ``learning_curves.png``,
 ``psnr_vs_render.png`` and ``renders.png``, and ``index.md``, which embeds them all with the commands that
 made the runs. Runs outside any experiment form the table ``runs``. ``nerf_lab.report.curves`` is the
 older single plot of PSNR against training-step time.
@@ -24,11 +25,33 @@ from nerf_lab.report.tables import build_table, conclusions, csv_text, markdown
 __all__ = ["Curve", "Run", "build_table", "collect_runs", "command_of", "main", "read_curve", "run_dirs", "write_report"]
 
 
-def by_experiment(runs: list[Run]) -> dict[str, list[Run]]:
-    groups: dict[str, list[Run]] = {}
+def by_experiment(runs: list[Run]) -> dict[str, tuple[str, list[Run]]]:
+    """The runs in tables: one per experiment and scene. Title -> (experiment, its runs); the title is the
+    experiment's name, with the scene after it where the experiment ran on more than one."""
+    groups: dict[tuple[str, str], list[Run]] = {}
     for run in sorted(runs, key=lambda r: (r.order, r.seed if r.seed is not None else -1)):
-        groups.setdefault(run.experiment or "runs", []).append(run)
-    return groups
+        groups.setdefault((run.experiment or "runs", run.scene), []).append(run)
+    scenes: dict[str, int] = {}
+    for experiment, _ in groups:
+        scenes[experiment] = scenes.get(experiment, 0) + 1
+    return {(experiment if scenes[experiment] == 1 else f"{experiment} ({scene})"): (experiment, group)
+            for (experiment, scene), group in groups.items()}
+
+
+def file_stem(title: str) -> str:
+    """``loss_zoo (mic at 100 px)`` -> ``loss_zoo_mic_at_100_px``."""
+    return "_".join("".join(c if c.isalnum() or c in "-_" else " " for c in title).split())
+
+
+def machines_line(runs: list[Run]) -> str:
+    """Where a table's runs ran; a warning where they did not all run on the same machine."""
+    machines: dict[str, list[str]] = {}
+    for run in runs:
+        machines.setdefault(run.machine or "not recorded", []).append(run.dir.name)
+    if len(machines) == 1:
+        return f"Machine: {next(iter(machines))}; scene: {runs[0].scene}."
+    listing = "; ".join(f"{m} ({', '.join(names)})" for m, names in machines.items())
+    return f"**Runs from different machines: compare their times with care.** {listing}; scene: {runs[0].scene}."
 
 
 def command_of(runs: list[Run]) -> str:
@@ -55,16 +78,17 @@ def write_report(paths: list[Path], out: Path) -> Path:
     runs = collect_runs(paths)
     out.mkdir(parents=True, exist_ok=True)
     sections = ["# nerf_lab report", "", f"{len(runs)} runs from: " + ", ".join(f"`{p}`" for p in paths), ""]
-    for experiment, group in by_experiment(runs).items():
+    for title, (experiment, group) in by_experiment(runs).items():
         table = build_table(experiment, group)
-        text = markdown(table)
+        text, machine = markdown(table), machines_line(group)
         lines = conclusions(table)
-        write_text_atomically(out / f"{experiment}.md", f"## {experiment}\n\n{text}\n" + "\n".join(lines) + "\n")
-        write_text_atomically(out / f"{experiment}.csv", csv_text(table))
-        sections += [f"## {experiment}", "", "```bash", command_of(group), "```", "", text]
+        stem = file_stem(title)
+        write_text_atomically(out / f"{stem}.md", f"## {title}\n\n{text}\n{machine}\n\n" + "\n".join(lines) + "\n")
+        write_text_atomically(out / f"{stem}.csv", csv_text(table))
+        sections += [f"## {title}", "", "```bash", command_of(group), "```", "", text, machine, ""]
         if lines:
             sections += ["Against the seed report:", "", *lines, ""]
-        sections += [f"([{experiment}.csv]({experiment}.csv))", ""]
+        sections += [f"([{stem}.csv]({stem}.csv))", ""]
     pictures = [("Accuracy against its cost in time", plots.psnr_against(
                     runs, "cost.train_wall_s", "training wall-clock time (minutes)", out / "psnr_vs_time.png",
                     scale=1 / 60, frontier=True)),
@@ -90,9 +114,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with exit_on_user_error():
         if args.table:
-            for experiment, group in by_experiment(collect_runs(args.runs)).items():
+            for title, (experiment, group) in by_experiment(collect_runs(args.runs)).items():
                 table = build_table(experiment, group)
-                print(f"## {experiment}\n\n{markdown(table)}")
+                print(f"## {title}\n\n{markdown(table)}\n{machines_line(group)}\n")
                 print("\n".join(conclusions(table)))
             return 0
         index = write_report(args.runs, args.out)

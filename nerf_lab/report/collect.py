@@ -19,7 +19,8 @@ class Run:
     ``experiment``: the ``experiment=`` it was run under (None for a plain run); ``setting``: its values of
     the keys its sweep swept, seed excluded (``loss=huber``), or the dir name; ``order``: the setting's place
     in the sweep's own listing; ``metrics``: metrics.json (``status`` ``ok``, ``failed`` or ``missing`` for a
-    job that never wrote one)."""
+    job that never wrote one); ``scene``: the data it trained on (``default``, ``mic at 100 px``);
+    ``machine``: where it ran (CPU, cores, threads, torch, device), None where metrics.json does not say."""
 
     dir: Path
     experiment: str | None
@@ -29,6 +30,8 @@ class Run:
     metrics: dict[str, Any]
     overrides: list[str] = field(default_factory=list)
     swept: list[str] = field(default_factory=list)
+    scene: str = "?"
+    machine: str | None = None
 
     @property
     def ok(self) -> bool:
@@ -88,7 +91,29 @@ def read_run(run_dir: Path) -> Run:
         order = listing.index(values[keys[0]]) if values[keys[0]] in listing else len(listing)
     # the seed asked for (a collapse-guard restart records the seed of the final weights in the config)
     seed = int(values["seed"]) if "seed" in values else (metrics.get("config") or {}).get("seed")
-    return Run(run_dir, experiment, setting, seed, order, metrics, overrides, swept)
+    return Run(run_dir, experiment, setting, seed, order, metrics, overrides, swept, scene_of(run_dir, metrics),
+               machine_of(metrics))
+
+
+def scene_of(run_dir: Path, metrics: dict) -> str:
+    """The data a run trained on: the scene dir's name (or the simulator's scene) and the working width."""
+    config_file = run_dir / ".hydra" / "config.yaml"
+    data = (metrics.get("config") or {}).get("data")
+    if not data and config_file.is_file():
+        data = OmegaConf.to_container(OmegaConf.load(config_file).get("data") or {}, resolve=False)
+    data = data or {}
+    root = data.get("root")
+    name = Path(str(root)).name if root else str(data.get("scene") or "?")
+    resolution = data.get("resolution")
+    return f"{name} at {resolution} px" if isinstance(resolution, int) else name
+
+
+def machine_of(metrics: dict) -> str | None:
+    machine = (metrics.get("cost") or {}).get("machine")
+    if not isinstance(machine, dict):
+        return None
+    return (f"{machine.get('cpu')}, {machine.get('cores')} cores, {machine.get('threads')} threads, "
+            f"torch {machine.get('torch')}, {machine.get('device')}")
 
 
 def _is_sweep(value: str) -> bool:
