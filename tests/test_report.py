@@ -121,3 +121,19 @@ def test_one_experiment_on_two_scenes_makes_two_tables_and_the_machine_is_named(
     assert done.returncode == 0, done.stderr[-3000:]
     assert (tmp_path / "report" / "loss_zoo_mic_at_100_px.csv").is_file()
     assert "## loss_zoo (mic at 100 px)" in (tmp_path / "report" / "index.md").read_text()
+
+
+def test_a_seed_conclusion_holds_fails_or_is_within_the_seed_spread():
+    from nerf_lab.report.tables import Cell, Table, beats
+
+    def table(b: list[float], c: list[float]) -> Table:
+        cells = {"B": Cell(b), "C": Cell(c), "A": Cell([b[0] + 5.0])}
+        return Table("settings_abc", ["A", "B", "C"], {}, [("PSNR (dB)", "quality.test.psnr", ".2f", True, cells)],
+                     {"A": 1, "B": len(b), "C": len(c)})
+
+    assert beats("B", "C")(table([30.0, 30.2], [25.0, 25.3])).startswith("held (30.1 against C's 25.1")
+    assert beats("B", "C")(table([25.0, 25.2], [30.0, 30.3])).startswith("did not hold")
+    assert beats("B", "C")(table([30.0, 31.0], [30.2, 30.9])).startswith("within noise")
+    assert "one seed each" in beats("B", "C")(table([30.0], [25.0]))
+    assert beats("B", None)(table([30.0], [25.0])).startswith("did not hold (30 against A's 35")  # None: the best other
+    assert beats("B", "D")(table([30.0], [25.0])) == "not run here"

@@ -135,16 +135,22 @@ class Conclusion:
 def best_is(setting: str, key: str = "quality.test.psnr", higher: bool = True) -> Callable[[Table], str]:
     """Held when ``setting`` has the best mean of ``key``; within noise when its gap to the best other is
     under their combined seed spread; with one seed per setting there is no spread to judge by."""
+    return beats(setting, None, key, higher)
+
+
+def beats(setting: str, other: str | None, key: str = "quality.test.psnr", higher: bool = True) -> Callable[[Table], str]:
+    """Held when ``setting``'s mean of ``key`` is better than ``other``'s (None: than every other setting's);
+    within noise when the gap is under their combined seed spread."""
     def verdict(table: Table) -> str:
         cells = {s: table.cell(key, s) for s in table.settings if table.cell(key, s).values}
-        if setting not in cells or len(cells) < 2:
+        if setting not in cells or len(cells) < 2 or (other is not None and other not in cells):
             return "not run here"
         sign = 1 if higher else -1
-        best_other = max((s for s in cells if s != setting), key=lambda s: sign * cells[s].mean)
-        gap = sign * (cells[setting].mean - cells[best_other].mean)
-        spreads = [c.std for c in (cells[setting], cells[best_other]) if c.std is not None]
+        rival = other if other is not None else max((s for s in cells if s != setting), key=lambda s: sign * cells[s].mean)
+        gap = sign * (cells[setting].mean - cells[rival].mean)
+        spreads = [c.std for c in (cells[setting], cells[rival]) if c.std is not None]
         noise = math.sqrt(sum(x * x for x in spreads)) if len(spreads) == 2 else None
-        detail = f"{cells[setting].mean:.3g} against {best_other}'s {cells[best_other].mean:.3g}"
+        detail = f"{cells[setting].mean:.3g} against {rival}'s {cells[rival].mean:.3g}"
         if noise is not None and abs(gap) <= noise:
             return f"within noise ({detail}, seed spread {noise:.2g})"
         word = "held" if gap > 0 else "did not hold"
@@ -155,6 +161,12 @@ def best_is(setting: str, key: str = "quality.test.psnr", higher: bool = True) -
 CONCLUSIONS = [
     Conclusion("loss_zoo", "MSE gives the best PSNR", best_is("mse")),
     Conclusion("settings_abc", "setting A gives the best PSNR", best_is("A")),
+    Conclusion("settings_abc", "B (4 layers) is better than C (8 layers, frequencies 7/7): the frequencies matter "
+               "more than the depth", beats("B", "C")),
+    Conclusion("architecture", "the 8x256 field is more accurate than the 2x128 at 10N steps (the premise of "
+               "distilling it)", beats("teacher_10N", "student_10N")),
+    Conclusion("architecture", "the 8x256 field is more accurate than the 2x128 at N steps",
+               beats("teacher_N", "student_N")),
     Conclusion("contrast", "the original images give the best PSNR (no contrast setting helps)", best_is("original")),
     Conclusion("contrast", "the original images give the best LPIPS", best_is("original", "quality.test.lpips_alex", higher=False)),
 ]
