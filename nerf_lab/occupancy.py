@@ -138,6 +138,21 @@ class OccupancyGrid(nn.Module):
         return True
 
 
+def bucket_size(n: int, steps_per_octave: int = 8) -> int:
+    """The smallest size >= ``n`` on a geometric ladder: multiples of 2^⌊log2 n⌋ / ``steps_per_octave``.
+
+    The samples an occupancy grid keeps differ in number at every step. Run at that many, every step is a
+    new shape for the field's matrix products: oneDNN builds (and caches, up to 1,024) a primitive with its
+    own scratch memory for each, and the allocator splits its heap into ever new sizes. A hash-grid run's
+    peak RSS rose from 0.5 to 2 GB in its first 100 steps so. Padded to this ladder, at most
+    1/``steps_per_octave`` more samples run (12.5% at 8), and sizes repeat.
+    """
+    if n <= steps_per_octave:
+        return n
+    step = 1 << max(0, n.bit_length() - 1 - (steps_per_octave.bit_length() - 1))
+    return -(-n // step) * step
+
+
 def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor | None,
                    with_rgb: bool = True) -> tuple[Tensor | None, Tensor, Tensor]:
     """Evaluate a field at the samples ``keep`` marks and give the others density 0 and colour 0.
@@ -166,11 +181,16 @@ def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: T
     if ray_index.numel() == 0:
         ray_index = sample_index = torch.zeros(1, dtype=torch.long, device=points.device)
         scale = 0.0
-    packed = points[ray_index, sample_index]  # (N, 3)
+    n_kept = ray_index.numel()
+    padding = bucket_size(n_kept) - n_kept  # the field runs on a size it has seen before: see bucket_size
+    run_rays = torch.cat([ray_index, ray_index[:1].expand(padding)]) if padding else ray_index
+    run_samples = torch.cat([sample_index, sample_index[:1].expand(padding)]) if padding else sample_index
+    packed = points[run_rays, run_samples]  # (N + padding, 3)
     if with_rgb:
-        rgb_packed, sigma_packed = field.forward_packed(packed, directions, ray_index)
+        rgb_packed, sigma_packed = field.forward_packed(packed, directions, run_rays)
+        rgb_packed, sigma_packed = rgb_packed[:n_kept], sigma_packed[:n_kept]
     else:
-        rgb_packed, sigma_packed = None, field.density(packed)
+        rgb_packed, sigma_packed = None, field.density(packed)[:n_kept]
     sigma = torch.zeros(n_rays, n_samples, dtype=sigma_packed.dtype, device=points.device).index_put(
         (ray_index, sample_index), sigma_packed * scale)
     rgb = None

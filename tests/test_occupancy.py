@@ -84,7 +84,8 @@ def test_skipping_empty_cells_changes_the_render_by_little_and_evaluates_fewer_s
     change = (full["rgb"] - skipped["rgb"]).abs()
     assert change.mean() < 1e-3 and change.max() < 0.05
     assert (full["opacity"] - skipped["opacity"]).abs().max() < 0.05
-    assert int(skipped["samples"]) == field.calls < 0.25 * calls_full
+    kept = int(skipped["samples"])  # the field runs on the kept samples, padded by at most an eighth (bucket_size)
+    assert kept <= field.calls <= kept * 1.125 and field.calls < 0.25 * calls_full
     assert int(full["samples"]) == 400 * 64
 
 
@@ -100,6 +101,46 @@ def test_evaluate_field_packs_the_kept_samples_and_keeps_gradients():
     torch.testing.assert_close(rgb, full_rgb * keep[..., None])
     (rgb.sum() + sigma.sum()).backward()
     assert field.scale.grad is not None and field.scale.grad != 0
+
+
+def test_bucket_sizes_pad_by_at_most_an_eighth_and_repeat():
+    from nerf_lab.occupancy import bucket_size
+
+    sizes = [bucket_size(n) for n in range(1, 20000)]
+    assert all(n <= b <= n + max(1, n // 8) for n, b in zip(range(1, 20000), sizes))
+    assert len(set(sizes[1024:2048])) == 8  # eight sizes per doubling: 1024, 1152, ..., 1920 (and 2048 above)
+
+
+def test_padded_evaluation_gives_the_same_outputs_and_gradients_on_few_shapes():
+    from nerf_lab.fields import NeRFField
+
+    torch.manual_seed(0)
+    field = NeRFField(depth=2, width=32, skips=[], pos_freqs=4, dir_freqs=2, use_viewdirs=True)
+    seen = []
+    packed_forward = field.forward_packed
+
+    def recording_forward_packed(points, directions, ray_index):
+        seen.append(points.shape[0])
+        return packed_forward(points, directions, ray_index)
+
+    field.forward_packed = recording_forward_packed
+    points, directions = torch.rand(64, 48, 3) - 0.5, torch.nn.functional.normalize(torch.randn(64, 3), dim=-1)
+    for k in range(40):
+        keep = torch.rand(64, 48) < 0.05 + 0.02 * k
+        rgb, sigma, n = evaluate_field(field, points, directions, keep)
+        assert int(n) == int(keep.sum())
+        if k % 10 == 0:  # against the field run on every sample, masked: the padding changes nothing
+            field.zero_grad()
+            (rgb.square().sum() + sigma.sum()).backward()
+            packed_grads = [p.grad.clone() for p in field.parameters()]
+            field.zero_grad()
+            full_rgb, full_sigma = field(points, directions)
+            torch.testing.assert_close(sigma, full_sigma * keep, atol=1e-5, rtol=1e-4)
+            torch.testing.assert_close(rgb, full_rgb * keep[..., None], atol=1e-5, rtol=1e-4)
+            ((full_rgb * keep[..., None]).square().sum() + (full_sigma * keep).sum()).backward()
+            for a, p in zip(packed_grads, field.parameters()):
+                torch.testing.assert_close(a, p.grad, atol=1e-4, rtol=1e-3)
+    assert len(seen) == 40 and len(set(seen)) < 25  # 40 different sample counts ran as a few repeating sizes
 
 
 def test_nothing_kept_still_connects_the_output_to_the_parameters():
