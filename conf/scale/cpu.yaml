@@ -9,5 +9,6 @@ teacher_batch: 256
 teacher_micro_batch: 128
 steps: 2000                # loss_zoo: steps per run
 epoch_fraction: 0.0625     # settings_abc: the seed's epochs x this (A's 16 epochs are one pass over the training rays)
+epoch_gamma: 0.957603       # settings_abc: the lr factor per such epoch, 0.5 ** epoch_fraction: it halves once per pass, as the seed's did
 budget: "00:00:05:00"      # budget: each setting's wall-clock training time (DD:HH:MM:SS)
 frontier_budgets: "00:00:02:00,00:00:05:00"   # frontier: the wall-clock budgets each setting trains for
