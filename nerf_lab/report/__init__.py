@@ -7,7 +7,7 @@ trains nothing.
 Writes into ``--out``: per experiment (and scene, where one experiment ran on several) ``<experiment>.md``
 and ``<experiment>.csv`` (a row per metric, a column per setting, cost rows beneath, mean ± std over seeds,
 the seed report's figures and conclusions beside, the machine the runs ran on and a warning where they
-differ), the plots ``psnr_vs_time.png`` (with the Pareto frontier), ``learning_curves.png``,
+differ), the plots, a panel per table: ``psnr_vs_time.png`` (with the Pareto frontier), ``learning_curves.png``,
 ``psnr_vs_render.png`` and ``renders.png``, and ``index.md``, which embeds them all with the commands that
 made the runs. Runs outside any experiment form the table ``runs``. ``nerf_lab.report.curves`` is the
 older single plot of PSNR against training-step time.
@@ -18,24 +18,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from nerf_lab.report.collect import Run, collect_runs, run_dirs
+from nerf_lab.report.collect import Run, by_experiment, collect_runs, run_dirs
 from nerf_lab.report.curves import Curve, read_curve
 from nerf_lab.report.tables import build_table, conclusions, csv_text, markdown
 
-__all__ = ["Curve", "Run", "build_table", "collect_runs", "command_of", "main", "read_curve", "run_dirs", "write_report"]
-
-
-def by_experiment(runs: list[Run]) -> dict[str, tuple[str, list[Run]]]:
-    """The runs in tables: one per experiment and scene. Title -> (experiment, its runs); the title is the
-    experiment's name, with the scene after it where the experiment ran on more than one."""
-    groups: dict[tuple[str, str], list[Run]] = {}
-    for run in sorted(runs, key=lambda r: (r.order, r.seed if r.seed is not None else -1)):
-        groups.setdefault((run.experiment or "runs", run.scene), []).append(run)
-    scenes: dict[str, int] = {}
-    for experiment, _ in groups:
-        scenes[experiment] = scenes.get(experiment, 0) + 1
-    return {(experiment if scenes[experiment] == 1 else f"{experiment} ({scene})"): (experiment, group)
-            for (experiment, scene), group in groups.items()}
+__all__ = ["Curve", "Run", "build_table", "by_experiment", "collect_runs", "command_of", "main", "read_curve", "run_dirs", "write_report"]
 
 
 def file_stem(title: str) -> str:
@@ -89,13 +76,14 @@ def write_report(paths: list[Path], out: Path) -> Path:
         if lines:
             sections += ["Against the seed report:", "", *lines, ""]
         sections += [f"([{stem}.csv]({stem}.csv))", ""]
+    tables = {title: group for title, (_, group) in by_experiment(runs).items()}
     pictures = [("Accuracy against its cost in time", plots.psnr_against(
-                    runs, "cost.train_wall_s", "training wall-clock time (minutes)", out / "psnr_vs_time.png",
+                    tables, "cost.train_wall_s", "training wall-clock time (minutes)", out / "psnr_vs_time.png",
                     scale=1 / 60, frontier=True)),
-                ("Learning curves", plots.learning_curves(runs, out / "learning_curves.png")),
+                ("Learning curves", plots.learning_curves(tables, out / "learning_curves.png")),
                 ("Accuracy against render time", plots.psnr_against(
-                    runs, "cost.render_s_per_image", "render time per test image (s)", out / "psnr_vs_render.png")),
-                ("One test view per run: render, depth, ground truth", plots.render_grid(runs, out / "renders.png"))]
+                    tables, "cost.render_s_per_image", "render time per test image (s)", out / "psnr_vs_render.png")),
+                ("One test view per setting: ground truth, render, depth", plots.render_grid(tables, out / "renders.png"))]
     for title, path in pictures:
         if path is not None:
             sections += [f"## {title}", "", f"![{title}]({path.name})", ""]

@@ -139,3 +139,16 @@ def _is_sweep(value: str) -> bool:
 def collect_runs(paths: list[Path]) -> list[Run]:
     """Every run under ``paths`` (run dirs or sweep dirs)."""
     return [read_run(d) for d in run_dirs(paths)]
+
+
+def by_experiment(runs: list[Run]) -> dict[str, tuple[str, list[Run]]]:
+    """The runs in tables: one per experiment and scene. Title -> (experiment, its runs); the title is the
+    experiment's name, with the scene after it where the experiment ran on more than one."""
+    groups: dict[tuple[str, str], list[Run]] = {}
+    for run in sorted(runs, key=lambda r: (r.order, r.seed if r.seed is not None else -1)):
+        groups.setdefault((run.experiment or "runs", run.scene), []).append(run)
+    scenes: dict[str, int] = {}
+    for experiment, _ in groups:
+        scenes[experiment] = scenes.get(experiment, 0) + 1
+    return {(experiment if scenes[experiment] == 1 else f"{experiment} ({scene})"): (experiment, group)
+            for (experiment, scene), group in groups.items()}

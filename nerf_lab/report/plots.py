@@ -8,13 +8,19 @@ from pathlib import Path
 from nerf_lab.report.collect import Run
 
 
-def _figure(width: float = 6.4, height: float = 4.0):
+def _panels(n: int, width: float = 4.2, height: float = 3.2):
+    """A figure of ``n`` panels, up to three a row."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    return plt, *plt.subplots(figsize=(width, height), dpi=120)
+    cols = min(n, 3)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(width * cols, height * rows), dpi=110, squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.axis("off")
+    return plt, fig, list(axes.flat[:n])
 
 
 def _save(plt, fig, path: Path) -> Path:
@@ -31,6 +37,15 @@ def label(run: Run) -> str:
     return name if run.seed is None else f"{name} (seed {run.seed})"
 
 
+def _colours(runs: list[Run]) -> dict[str, tuple]:
+    """One colour per setting (its seeds share it), in the table's column order."""
+    import matplotlib
+
+    settings = list(dict.fromkeys(r.setting for r in runs))
+    cmap = matplotlib.colormaps["tab10"]
+    return {s: cmap(i % 10) for i, s in enumerate(settings)}
+
+
 def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
     """The points no other beats on both axes (less time, more PSNR), in order of time. points: (time, psnr)."""
     front, best = [], float("-inf")
@@ -41,74 +56,118 @@ def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]
     return front
 
 
-def psnr_against(runs: list[Run], key: str, xlabel: str, path: Path, scale: float = 1.0, frontier: bool = False) -> Path | None:
-    """Test PSNR against a cost of each run (``key`` of metrics.json, times ``scale``); with ``frontier``
-    the Pareto frontier (the runs no other is both cheaper and better than) as a line."""
-    points = [(float(r.value(key)) * scale, float(r.value("quality.test.psnr")), r) for r in runs
-              if r.ok and r.value(key) is not None and r.value("quality.test.psnr") is not None]
-    if not points:
+def psnr_against(tables: dict[str, list[Run]], key: str, xlabel: str, path: Path, scale: float = 1.0,
+                 frontier: bool = False) -> Path | None:
+    """Test PSNR against a cost of each run (``key`` of metrics.json, times ``scale``), one panel per table
+    (its runs share a scene, so their costs compare); a setting's seeds share a colour and its label sits
+    at their mean. With ``frontier`` each panel's Pareto frontier (the runs no other in it is both cheaper
+    and better than) is a dashed line."""
+    panels = {}
+    for title, runs in tables.items():
+        points = [(float(r.value(key)) * scale, float(r.value("quality.test.psnr")), r) for r in runs
+                  if r.ok and r.value(key) is not None and r.value("quality.test.psnr") is not None]
+        if points:
+            panels[title] = points
+    if not panels:
         return None
-    plt, fig, ax = _figure()
-    for x, y, run in points:
-        ax.scatter([x], [y], s=28)
-        ax.annotate(label(run), (x, y), fontsize=6, xytext=(3, 3), textcoords="offset points")
-    if frontier:
-        front = pareto_front([(x, y) for x, y, _ in points])
-        ax.plot([x for x, _ in front], [y for _, y in front], color="black", linewidth=1, linestyle="--",
-                label="Pareto frontier")
-        ax.legend(fontsize=7)
-    ax.set_xlabel(xlabel)
-    ax.set_ylabel("test PSNR (dB)")
-    ax.grid(alpha=0.3)
+    plt, fig, axes = _panels(len(panels))
+    for ax, (title, points) in zip(axes, panels.items()):
+        colours = _colours([r for _, _, r in points])
+        for setting, colour in colours.items():
+            mine = [(x, y) for x, y, r in points if r.setting == setting]
+            ax.scatter([x for x, _ in mine], [y for _, y in mine], s=26, color=colour)
+            mx, my = sum(x for x, _ in mine) / len(mine), sum(y for _, y in mine) / len(mine)
+            ax.annotate(setting + (f" ×{len(mine)}" if len(mine) > 1 else ""), (mx, my), fontsize=7,
+                        xytext=(4, 3), textcoords="offset points", color=colour)
+        if frontier and len(points) > 1:
+            front = pareto_front([(x, y) for x, y, _ in points])
+            ax.plot([x for x, _ in front], [y for _, y in front], color="black", linewidth=0.8, linestyle="--",
+                    label="Pareto frontier")
+            ax.legend(fontsize=6, loc="lower right")
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel(xlabel, fontsize=8)
+        ax.set_ylabel("test PSNR (dB)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.margins(x=0.15, y=0.1)
+        ax.grid(alpha=0.3)
     return _save(plt, fig, path)
 
 
-def learning_curves(runs: list[Run], path: Path) -> Path | None:
+def learning_curves(tables: dict[str, list[Run]], path: Path) -> Path | None:
     """Validation PSNR against wall-clock seconds of training (``time/train_wall_s``, logged at each
-    validation)."""
+    validation), one panel per table, a setting's seeds in one colour."""
     from nerf_lab.report.curves import logged_by_step
 
-    plt, fig, ax = _figure()
-    drawn = 0
-    for run in runs:
-        log = run.dir / "logs" / "metrics.csv"
-        if not log.is_file():
-            continue
-        points = logged_by_step(log, ("val/psnr", "time/train_wall_s"))
-        curve = sorted((v["time/train_wall_s"], v["val/psnr"]) for v in points.values()
-                       if "val/psnr" in v and "time/train_wall_s" in v)
-        if curve:
-            ax.plot([t for t, _ in curve], [p for _, p in curve], marker=".", label=label(run))
-            drawn += 1
-    if not drawn:
-        plt.close(fig)
+    panels = {}
+    for title, runs in tables.items():
+        curves = []
+        for run in runs:
+            log = run.dir / "logs" / "metrics.csv"
+            if not log.is_file():
+                continue
+            points = logged_by_step(log, ("val/psnr", "time/train_wall_s"))
+            curve = sorted((v["time/train_wall_s"], v["val/psnr"]) for v in points.values()
+                           if "val/psnr" in v and "time/train_wall_s" in v)
+            if curve:
+                curves.append((run, curve))
+        if curves:
+            panels[title] = curves
+    if not panels:
         return None
-    ax.set_xlabel("training wall-clock time (s)")
-    ax.set_ylabel("validation PSNR (dB)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=6)
+    plt, fig, axes = _panels(len(panels))
+    for ax, (title, curves) in zip(axes, panels.items()):
+        colours = _colours([r for r, _ in curves])
+        named = set()
+        for run, curve in curves:
+            ax.plot([t for t, _ in curve], [p for _, p in curve], marker=".", markersize=3, linewidth=1,
+                    color=colours[run.setting], label=None if run.setting in named else run.setting)
+            named.add(run.setting)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("training wall-clock time (s)", fontsize=8)
+        ax.set_ylabel("validation PSNR (dB)", fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=6)
     return _save(plt, fig, path)
 
 
-def render_grid(runs: list[Run], path: Path, view: int = 0) -> Path | None:
-    """One test view per run: its render and depth beside the ground truth (``renders/test/r_<view>_*.png``)."""
+def render_grid(tables: dict[str, list[Run]], path: Path, view: int = 0) -> Path | None:
+    """One test view per setting (its first seed), a pair of rows per table: the ground truth and each
+    setting's render above, its depth below (``renders/test/r_<view>_*.png``)."""
     import imageio.v3 as iio
 
-    rows = [(run, run.dir / "renders" / "test") for run in runs if run.ok]
-    rows = [(run, d) for run, d in rows if (d / f"r_{view}_rgb.png").is_file()]
-    if not rows:
+    blocks = []
+    for title, runs in tables.items():
+        first = {}
+        for run in runs:
+            if run.ok and run.setting not in first and (run.dir / "renders" / "test" / f"r_{view}_rgb.png").is_file():
+                first[run.setting] = run
+        if first:
+            blocks.append((title, list(first.values())))
+    if not blocks:
         return None
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(rows), 3, figsize=(7.5, 2.4 * len(rows)), dpi=100, squeeze=False)
-    for (run, d), (a_rgb, a_depth, a_gt) in zip(rows, axes):
-        for ax, name, title in ((a_rgb, "rgb", "render"), (a_depth, "depth", "depth"), (a_gt, "gt", "ground truth")):
-            image = d / f"r_{view}_{name}.png"
-            if image.is_file():
-                ax.imshow(iio.imread(image))
-            ax.set_title(f"{label(run)}: {title}" if name == "rgb" else title, fontsize=7)
-            ax.axis("off")
+    cols = 1 + max(len(runs) for _, runs in blocks)
+    fig, axes = plt.subplots(2 * len(blocks), cols, figsize=(1.7 * cols, 3.6 * len(blocks)), dpi=100, squeeze=False)
+    for ax in axes.flat:
+        ax.axis("off")
+    for b, (title, runs) in enumerate(blocks):
+        top, bottom = axes[2 * b], axes[2 * b + 1]
+        truth = next((p for r in runs if (p := r.dir / "renders" / "test" / f"r_{view}_gt.png").is_file()), None)
+        if truth is not None:
+            top[0].imshow(iio.imread(truth))
+        top[0].set_title(f"{title}\n" + ("ground truth" if truth is not None else "(no ground truth saved)"),
+                         fontsize=7, loc="left")
+        for k, run in enumerate(runs, start=1):
+            d = run.dir / "renders" / "test"
+            top[k].imshow(iio.imread(d / f"r_{view}_rgb.png"))
+            psnr = run.value("quality.test.psnr")
+            top[k].set_title(run.setting + ("" if psnr is None else f"\n{psnr:.2f} dB (all views)"), fontsize=7)
+            if (d / f"r_{view}_depth.png").is_file():
+                bottom[k].imshow(iio.imread(d / f"r_{view}_depth.png"))
+                bottom[k].set_title("depth", fontsize=7)
     return _save(plt, fig, path)
