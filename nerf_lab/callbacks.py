@@ -338,8 +338,10 @@ class InterruptCheckpoint(pl.Callback):
 
     def on_fit_start(self, trainer, pl_module) -> None:
         self.sigint_received = False
+        # Python's handler, or none (SIG_DFL: a Ctrl-C would end the process without a checkpoint); an ignored
+        # SIGINT (a background job of a shell) or someone else's handler is left as it is
         if threading.current_thread() is threading.main_thread() and \
-                signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+                signal.getsignal(signal.SIGINT) in (signal.default_int_handler, signal.SIG_DFL):
             self._previous_handler = signal.signal(signal.SIGINT, self._on_sigint)
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx) -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -18,6 +19,16 @@ sys.path.insert(0, str(Path(__file__).parent))
 #: Overrides that make a run take seconds: the small model, few steps, few views.
 TINY = ["model=small", "debug=fast", "model.n_coarse=8", "model.n_fine=8", "model.micro_batch=128",
         "data.batch_size=256"]
+
+
+@pytest.fixture(autouse=True)
+def python_ctrl_c_handler():
+    """Each test starts and ends with Python's own Ctrl-C handler. Lightning leaves SIGINT ignored after a
+    KeyboardInterrupt in fit (and at SIG_DFL after a DDP teardown); left so in this process, every run a later
+    test starts as a subprocess would inherit the ignored SIGINT, and a Ctrl-C test would wait for ever."""
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")

@@ -145,8 +145,11 @@ def test_the_batch_of_a_step_depends_on_the_seed_and_the_step_only(monkeypatch):
 
 def run_cli(args: list[str], cache: Path, **kwargs) -> subprocess.Popen:
     env = {**os.environ, "NERF_LAB_CACHE": str(cache), "OMP_NUM_THREADS": "1"}
+    # the run starts with SIGINT at its default whatever this process did with it (an ignored signal stays
+    # ignored across exec, and Python then installs no KeyboardInterrupt handler)
     return subprocess.Popen([sys.executable, "train.py", *args], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, **kwargs)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL), **kwargs)
 
 
 def wait_for_checkpoint(directory: Path, proc: subprocess.Popen, timeout: float = 300.0) -> None:
