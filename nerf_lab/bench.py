@@ -202,11 +202,15 @@ def matmul_flops_per_ray(case: Case) -> float:
 MATMUL_OPS = frozenset({"aten::mm", "aten::addmm", "aten::bmm", "aten::matmul", "mkldnn::_linear_pointwise"})
 
 
-def matmul_share_of_step(step) -> float:
-    """The fraction of one step's CPU time spent inside GEMM kernels (``torch.profiler`` self times).
+def step_profile(step, top: int = 8) -> dict:
+    """Where one step's CPU time goes (``torch.profiler`` self times): the share inside GEMM kernels, and the
+    ``top`` other ops by their share, largest first (what is not GEMM).
 
-    Splits a gap to the matmul bound into time outside the matmuls (1 - share) and matmuls running slower
-    than the bound's shape (the rest).
+    The GEMM share splits a gap to the matmul bound into time outside the matmuls (1 - share) and matmuls
+    running slower than the bound's shape (the rest).
+
+    Returns:
+        {"matmul_share": float, "other_ops": [{"op": str, "share": float, "calls": int}, ...]}
     """
     from torch.profiler import ProfilerActivity, profile
 
@@ -214,7 +218,17 @@ def matmul_share_of_step(step) -> float:
         step()
     events = prof.key_averages()
     total = sum(e.self_cpu_time_total for e in events)
-    return sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS) / total if total else float("nan")
+    if not total:
+        return {"matmul_share": float("nan"), "other_ops": []}
+    others = sorted((e for e in events if e.key not in MATMUL_OPS and e.self_cpu_time_total > 0),
+                    key=lambda e: e.self_cpu_time_total, reverse=True)[:top]
+    return {"matmul_share": sum(e.self_cpu_time_total for e in events if e.key in MATMUL_OPS) / total,
+            "other_ops": [{"op": e.key, "share": e.self_cpu_time_total / total, "calls": e.count} for e in others]}
+
+
+def matmul_share_of_step(step) -> float:
+    """The fraction of one step's CPU time spent inside GEMM kernels (:func:`step_profile`)."""
+    return step_profile(step)["matmul_share"]
 
 
 def _peak_memory_mb(device: str) -> float:
@@ -270,7 +284,9 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     result["render_peak_mb"] = _peak_memory_mb(device) if separate else peak_rss_bytes() / 2**20
     result["memory"] = "CUDA allocated" if device.startswith("cuda") else "RSS"
     # profiled last: the profiled step's memory must not count towards the render's peak
-    result["matmul_share"] = None if device.startswith("cuda") else matmul_share_of_step(step)
+    profiled = None if device.startswith("cuda") else step_profile(step)
+    result["matmul_share"] = profiled["matmul_share"] if profiled else None
+    result["other_ops"] = profiled["other_ops"] if profiled else []
     return result
 
 
@@ -285,8 +301,16 @@ class Report:
     rows: list[dict] = field(default_factory=list)
 
 
+def default_precisions(device: str = "cpu") -> list[str]:
+    """fp32 and bf16, but fp32 alone on a CPU without oneDNN's bf16 kernels (AVX2 only), where a bf16 step runs
+    PyTorch's fallback GEMM some 40x slower than float32 and ``trainer.precision=auto`` trains in float32."""
+    from nerf_lab.device import cpu_has_bf16
+
+    return ["fp32", "bf16"] if device != "cpu" or cpu_has_bf16() else ["fp32"]
+
+
 def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = False, allocator: bool = True,
-        device: str = "cpu", fused: bool = True) -> Report:
+        device: str = "cpu", fused: bool = True, precisions: list[str] | None = None) -> Report:
     from tqdm import tqdm
 
     threads = torch.get_num_threads()
@@ -300,7 +324,8 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
     for key in cases:
         case = CASES[key]
         shapes[_shape(case)] = (case.micro_batch * (case.n_coarse + case.n_fine), case.width, case.width)
-    dtypes = {"fp32": torch.float32, "bf16": torch.bfloat16}
+    precisions = precisions or default_precisions(device)
+    dtypes = {key: dtype for key, dtype in {"fp32": torch.float32, "bf16": torch.bfloat16}.items() if key in precisions}
     matmul = {name: {key: matmul_gflops(*shape, dtype, device=device) for key, dtype in dtypes.items()}
               for name, shape in shapes.items()}
     for name, shape in shapes.items():  # what fusing the bias and ReLU into the GEMM saves, layer by layer
@@ -309,7 +334,7 @@ def run(cases: list[str], steps: int, full: bool, out: Path, compiled: bool = Fa
             matmul[name][f"{key}_fused_layer_ms"] = linear_relu_ms(*shape, dtype, fused=True, device=device)
     report = Report(machine=machine, matmul_gflops=matmul)
     ctx = mp.get_context("spawn")
-    jobs = [(key, precision, compiled) for key in cases for precision in ("fp32", "bf16")]
+    jobs = [(key, precision, compiled) for key in cases for precision in precisions]
     flops_per_ray: dict[str, float] = {}
     for key, precision, comp in tqdm(jobs, desc="bench", unit="case"):
         case = CASES[key]
@@ -344,8 +369,11 @@ def markdown(report: Report) -> str:
     lines = [f"torch {m['torch']}, {where}, malloc: {m['allocator']}{fused}; memory columns: peak {memory}", "",
              "| matmul shape (m×k×n) | fp32 GFLOP/s | bf16 GFLOP/s | linear+bias+ReLU fp32 ms: nn.Linear / fused | "
              "bf16 ms: nn.Linear / fused |", "|---|---:|---:|---:|---:|"]
-    lines += [f"| {shape} | {v['fp32']:.0f} | {v['bf16']:.0f} | {v['fp32_layer_ms']:.2f} / {v['fp32_fused_layer_ms']:.2f} | "
-              f"{v['bf16_layer_ms']:.2f} / {v['bf16_fused_layer_ms']:.2f} |" for shape, v in report.matmul_gflops.items()]
+    number = lambda v, key: f"{v[key]:.0f}" if key in v else "—"  # noqa: E731
+    layer_ms = lambda v, key: (f"{v[key + '_layer_ms']:.2f} / {v[key + '_fused_layer_ms']:.2f}"  # noqa: E731
+                               if key in v else "—")
+    lines += [f"| {shape} | {number(v, 'fp32')} | {number(v, 'bf16')} | {layer_ms(v, 'fp32')} | {layer_ms(v, 'bf16')} |"
+              for shape, v in report.matmul_gflops.items()]
     lines += ["", "| case | precision | samples/ray | MFLOP/ray | train rays/s | bound rays/s | of bound | "
               "matmul share of step | GEMM GFLOP/s in step | train MB | render rays/s | s / 100² image | "
               "s / 800² image | render MB |",
@@ -360,6 +388,13 @@ def markdown(report: Report) -> str:
                      f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {share} | {in_step} | "
                      f"{r['train_peak_mb']:.0f} | "
                      f"{r['render_rays_per_s']:.0f} | {r['render_100_s']:.2f} | {big} | {r['render_peak_mb']:.0f} |")
+    profiled = [r for r in report.rows if r.get("other_ops")]
+    if profiled:
+        lines += ["", "What is not GEMM: the largest other ops of one profiled train step (self CPU time, share of "
+                  "the step)", "", "| case | precision | ops |", "|---|---|---|"]
+        for r in profiled:
+            ops = ", ".join(f"{o['op'].removeprefix('aten::')} {o['share']:.0%}" for o in r["other_ops"])
+            lines.append(f"| {r['case']} | {r['precision']} | {ops} |")
     return "\n".join(lines) + "\n"
 
 
@@ -374,14 +409,20 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-fuse", action="store_true", help="unfused linear + ReLU layers (nn.Linear, then ReLU)")
     parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu",
                         help="cpu or cuda[:N] (default: cuda when available)")
+    parser.add_argument("--precisions", default=None,
+                        help="comma-separated subset of fp32,bf16 (default: both; fp32 alone on a CPU without bf16 "
+                             "kernels)")
     args = parser.parse_args(argv)
+    precisions = args.precisions.split(",") if args.precisions else None
+    if precisions and not set(precisions) <= {"fp32", "bf16"}:
+        parser.error(f"--precisions {args.precisions}: choose from fp32,bf16")
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         parser.error(f"--device {args.device}: CUDA is not available here")
     unknown = [c for c in args.cases.split(",") if c not in CASES]
     if unknown:
         parser.error(f"unknown cases {unknown}; choose from {list(CASES)}")
     report = run(args.cases.split(","), args.steps, args.full, Path(args.out), args.compile, not args.no_allocator,
-                 args.device, not args.no_fuse)
+                 args.device, not args.no_fuse, precisions)
     print(markdown(report))
     return 0
 

@@ -3,6 +3,8 @@ render chunk holds. On a CPU they are the values measured here; on a GPU they fo
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 #: bytes of activations per sample in a no-grad render pass (an 8x256 field: a few 256-wide fp32 layers live
@@ -11,12 +13,22 @@ RENDER_BYTES_PER_SAMPLE = 8192
 CPU_RENDER_CHUNK = 1024  # rays: renders as fast as 4096 on the CPU at under half the memory (README: Performance)
 
 
+@functools.cache
+def cpu_has_bf16() -> bool:
+    """Whether this CPU runs bf16 matrix products in oneDNN (AVX-512 and later: Zen 4, Xeon with or without
+    AMX). Without it (an AVX2-only CPU) oneDNN has no bf16 kernel at all and PyTorch's fallback bf16 GEMM
+    is some 40x slower than float32 (README: Performance)."""
+    probe = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    return bool(torch.backends.mkldnn.is_available() and probe is not None and probe())
+
+
 def auto_precision(accelerator: str = "auto") -> str:
-    """``trainer.precision=auto`` (filled in by ``nerf_lab.run.derive_settings``): ``bf16-mixed`` on the CPU
-    and on GPUs with bf16 (Ampere and later), ``16-mixed`` (a loss scaler guards fp16's range) on older GPUs."""
+    """``trainer.precision=auto`` (filled in by ``nerf_lab.run.derive_settings``): ``bf16-mixed`` on a CPU
+    with bf16 kernels and on GPUs with bf16 (Ampere and later), ``32-true`` on a CPU without them, ``16-mixed``
+    (a loss scaler guards fp16's range) on older GPUs."""
     wants_gpu = str(accelerator) in ("gpu", "cuda") or (str(accelerator) == "auto" and torch.cuda.is_available())
     if not wants_gpu or not torch.cuda.is_available():
-        return "bf16-mixed"
+        return "bf16-mixed" if cpu_has_bf16() else "32-true"
     return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
 
 

@@ -8,7 +8,8 @@ as post-ops, on the tile still in cache. PyTorch exposes that kernel as ``torch.
 pairs it with the backward of ``relu(x @ W.T + b)``. ``python -m nerf_lab.bench`` times one such layer
 both ways at the MLP's shapes (README: Performance).
 
-Where the kernel does not apply (not the CPU, float64, no oneDNN) ``linear_relu`` is ``relu(linear(x))``.
+Where the kernel does not apply (not the CPU, float64, no oneDNN, bf16 on a CPU without oneDNN's bf16
+kernels) ``linear_relu`` is ``relu(linear(x))``.
 """
 
 from __future__ import annotations
@@ -19,13 +20,19 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-_FUSABLE_DTYPES = (torch.float32, torch.bfloat16)
+from nerf_lab.device import cpu_has_bf16
 
 
 @functools.cache
 def fused_kernel_available() -> bool:
     """Whether this PyTorch build has the oneDNN linear + pointwise kernel (asked once, not per layer call)."""
     return torch.backends.mkldnn.is_available() and hasattr(torch.ops.mkldnn, "_linear_pointwise")
+
+
+def fusable_dtype(dtype: torch.dtype) -> bool:
+    """Whether oneDNN's fused kernel runs in ``dtype`` here: float32 always, bf16 where the CPU has bf16
+    kernels (an AVX2-only CPU has none: the kernel raises "could not create a primitive descriptor")."""
+    return dtype == torch.float32 or (dtype == torch.bfloat16 and cpu_has_bf16())
 
 
 class _LinearReLU(torch.autograd.Function):
@@ -71,7 +78,7 @@ def linear_relu(x: Tensor, layer: nn.Linear, fused: bool = True) -> Tensor:
     """
     dtype = _compute_dtype(x)
     use_kernel = (fused and x.device.type == "cpu" and x.ndim == 2 and layer.bias is not None
-                  and dtype in _FUSABLE_DTYPES and layer.weight.dtype in _FUSABLE_DTYPES and fused_kernel_available()
+                  and fusable_dtype(dtype) and fusable_dtype(layer.weight.dtype) and fused_kernel_available()
                   and not torch.compiler.is_compiling())
     if not use_kernel:
         return F.relu(layer(x), inplace=True)

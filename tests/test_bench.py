@@ -42,13 +42,27 @@ def test_matmul_share_counts_gemm_time_only():
 
 def test_markdown_lists_every_row(tmp_path, monkeypatch):
     monkeypatch.setitem(bench.CASES, "tiny", tiny_case())
-    report = bench.run(["tiny"], steps=1, full=False, out=tmp_path)
+    report = bench.run(["tiny"], steps=1, full=False, out=tmp_path, precisions=["fp32", "bf16"])
     rows = json.loads((tmp_path / "bench.json").read_text())["rows"]
     assert [(r["precision"], r["compiled"]) for r in rows] == [("fp32", False), ("bf16", False)]
     assert all(0 < r["fraction_of_bound"] for r in rows)
     assert all(r["matmul_gflops_in_step"] > 0 for r in rows)
     table = (tmp_path / "bench.md").read_text()
-    assert table == bench.markdown(report) and table.count("| tiny 2x16 |") == 2
+    assert table == bench.markdown(report) and table.count("| tiny 2x16 |") == 4  # the main table, what is not GEMM
+    for row in rows:  # the other ops, largest first, no GEMM among them, shares that add up to at most the rest
+        shares = [o["share"] for o in row["other_ops"]]
+        assert shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 1 - row["matmul_share"] + 1e-6
+        assert not {o["op"] for o in row["other_ops"]} & bench.MATMUL_OPS
+
+
+def test_default_precisions_leave_bf16_out_on_a_cpu_without_bf16_kernels(monkeypatch):
+    from nerf_lab import device
+
+    monkeypatch.setattr(device, "cpu_has_bf16", lambda: False)
+    assert bench.default_precisions("cpu") == ["fp32"]
+    assert bench.default_precisions("cuda") == ["fp32", "bf16"]
+    monkeypatch.setattr(device, "cpu_has_bf16", lambda: True)
+    assert bench.default_precisions("cpu") == ["fp32", "bf16"]
 
 
 def test_occupancy_and_hash_grid_cases_count_the_samples_they_evaluate():

@@ -18,10 +18,14 @@ from conftest import ROOT, TINY
 
 #: A few steps with 2 processes; micro_batch 64 gives each rank 2 micro-batches of its 128 rays (one
 #: process: 4 of 256), 3 test views share out unevenly (2 + 1), and validation runs at steps 2 and 4.
+#: Adam's epsilon is raised from 1e-8 to 1e-3 so that its update stays linear in the gradient: with 1e-8 a
+#: weight whose gradient is ~1e-9 (a unit that barely fired) moves by ~lr/10 in a direction that float
+#: rounding decides, and the two processes' allreduced sum rounds differently from one process's sum
+#: (an AVX2 CPU moved 134 of 8064 first-layer weights by up to 4e-4 so).
 STEPS = 4
 ONE_PROCESS = [*TINY, "model.micro_batch=64", f"trainer.max_steps={STEPS}", "trainer.val_check_interval=2",
                "trainer.accelerator=cpu", "trainer.precision=32-true", "system.lpips_nets=[]",
-               "system.turntable_frames=0", "data.test_views=3"]
+               "system.turntable_frames=0", "data.test_views=3", "optimizer.eps=1.0e-3"]
 DDP = [*ONE_PROCESS, "trainer=ddp", "trainer.devices=2"]
 
 

@@ -14,12 +14,26 @@ def fake_gpu(monkeypatch, bf16: bool, free_gib: float = 40.0) -> None:
     monkeypatch.setattr(torch.cuda, "mem_get_info", lambda *a, **k: (int(free_gib * 2**30), int(80 * 2**30)))
 
 
-def test_the_cpu_takes_bf16_mixed(monkeypatch):
+def test_a_cpu_takes_bf16_mixed_where_it_has_bf16_kernels_else_float32(monkeypatch):
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.setattr(device, "cpu_has_bf16", lambda: True)
     assert auto_precision("auto") == auto_precision("cpu") == auto_precision("gpu") == "bf16-mixed"
+    monkeypatch.setattr(device, "cpu_has_bf16", lambda: False)  # an AVX2-only CPU: bf16 GEMMs ~40x slower
+    assert auto_precision("auto") == auto_precision("cpu") == "32-true"
+
+
+def test_cpu_has_bf16_follows_onednn(monkeypatch):
+    device.cpu_has_bf16.cache_clear()
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: False, raising=False)
+    assert device.cpu_has_bf16() is False
+    device.cpu_has_bf16.cache_clear()
+    monkeypatch.setattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", lambda: True, raising=False)
+    assert device.cpu_has_bf16() is torch.backends.mkldnn.is_available()
+    device.cpu_has_bf16.cache_clear()
 
 
 def test_a_gpu_takes_bf16_where_it_has_it_else_fp16_with_a_scaler(monkeypatch):
+    monkeypatch.setattr(device, "cpu_has_bf16", lambda: True)
     fake_gpu(monkeypatch, bf16=True)
     assert auto_precision("gpu") == auto_precision("auto") == "bf16-mixed"
     fake_gpu(monkeypatch, bf16=False)

@@ -11,6 +11,8 @@ import torch
 
 from nerf_lab.allocator import keep_freed_memory
 from nerf_lab.fields import NeRFField
+from nerf_lab import fused as fused_module
+from nerf_lab.device import cpu_has_bf16
 from nerf_lab.fused import fused_kernel_available, linear_relu
 
 PAGE_FAULTS = """
@@ -115,6 +117,7 @@ def test_compiled_fields_train_and_match_eager(tiny_cfg, tmp_path):
 
 
 needs_fused_kernel = pytest.mark.skipif(not fused_kernel_available(), reason="this torch build has no oneDNN")
+needs_bf16_kernels = pytest.mark.skipif(not cpu_has_bf16(), reason="this CPU has no oneDNN bf16 kernels (AVX2 only)")
 
 
 def _field_pair(**kwargs) -> tuple[NeRFField, NeRFField]:
@@ -136,7 +139,8 @@ def _outputs_and_grads(field, positions, directions, autocast: bool):
 
 
 @needs_fused_kernel
-@pytest.mark.parametrize("autocast, tol", [(False, 1e-5), (True, 2e-2)])
+@pytest.mark.parametrize("autocast, tol", [(False, 1e-5),
+                                           pytest.param(True, 2e-2, marks=needs_bf16_kernels)])
 def test_fused_linear_relu_is_the_same_function_and_gradient(autocast, tol):
     fused, plain = _field_pair(use_viewdirs=True)
     positions, directions = torch.randn(6, 10, 3), torch.nn.functional.normalize(torch.randn(6, 3), dim=-1)
@@ -178,3 +182,17 @@ def test_fused_linear_relu_falls_back_where_the_kernel_does_not_apply():
     layer = torch.nn.Linear(3, 4, bias=False)  # no bias: the plain path as well
     x = torch.randn(2, 3)
     assert torch.equal(linear_relu(x, layer), torch.relu(layer(x)))
+
+
+def test_bf16_takes_the_plain_layers_on_a_cpu_without_bf16_kernels(monkeypatch):
+    """On an AVX2-only CPU oneDNN has no bf16 inner product ("could not create a primitive descriptor"):
+    under bf16 autocast the field runs nn.Linear there, and float32 keeps the fused kernel."""
+    monkeypatch.setattr(fused_module, "cpu_has_bf16", lambda: False)
+    fused, plain = _field_pair(use_viewdirs=True)
+    positions, directions = torch.randn(4, 6, 3), torch.nn.functional.normalize(torch.randn(4, 3), dim=-1)
+    rgb_f, sigma_f, _, names = _outputs_and_grads(fused, positions, directions, autocast=True)
+    rgb_p, sigma_p, _, _ = _outputs_and_grads(plain, positions, directions, autocast=True)
+    assert "_LinearReLUBackward" not in names
+    assert torch.equal(rgb_f, rgb_p) and torch.equal(sigma_f, sigma_p)
+    _, _, _, names_fp32 = _outputs_and_grads(fused, positions, directions, autocast=False)
+    assert ("_LinearReLUBackward" in names_fp32) == fused_kernel_available()

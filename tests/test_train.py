@@ -12,6 +12,7 @@ import pytest
 import torch
 from conftest import ROOT, TINY
 
+from nerf_lab.device import cpu_has_bf16
 from nerf_lab.run import train
 
 
@@ -66,7 +67,7 @@ def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
                                       "model.field.use_viewdirs": "scene", "model.aabb": "scene",
                                       "trainer.precision": "device"}
     assert len(glossy.model.aabb) == 6 and all(lo < hi for lo, hi in zip(glossy.model.aabb[:3], glossy.model.aabb[3:]))
-    assert glossy.trainer.precision == "bf16-mixed"  # on the CPU
+    assert glossy.trainer.precision == ("bf16-mixed" if cpu_has_bf16() else "32-true")  # on the CPU
     assert derive_settings(compose_train(["trainer.precision=32-true"], tmp_path)).trainer.precision == "32-true"
     default = derive_settings(compose_train([], tmp_path))
     assert default.model.field.use_viewdirs is False and list(default.data.background) == [1.0, 1.0, 1.0]
