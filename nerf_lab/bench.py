@@ -73,7 +73,7 @@ CASES = {
     "small": Case("small 2x128, 32+32", 2, 128, (), 10, 4, True, 32, 32, micro_batch=256),
     "fast": Case("3x128, 32+32 (the fast preset's fine field)", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256),
     "fast_occupancy": Case("fast + occupancy grid", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256, occupancy=True),
-    "hashgrid": Case("hash grid (model=hashgrid), 64 + occupancy", 1, 64, (), 0, 0, True, 64, 0, micro_batch=256,
+    "hashgrid": Case("hash grid (model=hashgrid), 64 + occupancy", 1, 64, (), 0, 0, True, 64, 0, micro_batch=1024,
                      field="hashgrid", occupancy=True),
 }
 
@@ -152,6 +152,7 @@ def _autocast(device: str, precision: str):
 
 def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: str = "cpu", fused: bool = True):
     from nerf_lab.losses import MSELoss
+    from nerf_lab.optim import adam
     from nerf_lab.rendering import RaySamplingConfig, render_rays
 
     torch.manual_seed(0)
@@ -160,7 +161,7 @@ def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: s
     if compiled:
         for f in fields:
             f.compile()
-    optimizer = torch.optim.Adam([p for f in fields for p in f.parameters()], lr=1e-4)
+    optimizer = adam([p for f in fields for p in f.parameters()], lr=1e-4)  # as training builds it
     sampling = RaySamplingConfig(case.n_coarse, case.n_fine, 2.0, 6.0)
     occupancy = _occupancy(case, device)
     origins, dirs, target = _rays(case.batch, device=device)

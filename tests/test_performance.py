@@ -196,3 +196,28 @@ def test_bf16_takes_the_plain_layers_on_a_cpu_without_bf16_kernels(monkeypatch):
     assert torch.equal(rgb_f, rgb_p) and torch.equal(sigma_f, sigma_p)
     _, _, _, names_fp32 = _outputs_and_grads(fused, positions, directions, autocast=False)
     assert ("_LinearReLUBackward" in names_fp32) == fused_kernel_available()
+
+
+def test_adam_takes_the_fused_kernel_and_steps_as_the_plain_one():
+    """nerf_lab.optim.adam runs torch's fused Adam (one pass per parameter) where it applies: the same
+    steps as the default Adam, weight-decay groups included, to float32 rounding."""
+    from nerf_lab.optim import adam, fusable
+
+    torch.manual_seed(0)
+    decayed, table = torch.nn.Parameter(torch.randn(7, 5)), torch.nn.Parameter(torch.randn(50, 4) * 1e-3)
+    table.no_weight_decay = True
+    twins = [torch.nn.Parameter(p.detach().clone()) for p in (decayed, table)]
+    fused = adam([decayed, table], lr=1e-2, betas=(0.9, 0.99), eps=1e-15, weight_decay=1e-2)
+    plain = torch.optim.Adam([{"params": [twins[0]], "weight_decay": 1e-2}, {"params": [twins[1]], "weight_decay": 0.0}],
+                             lr=1e-2, betas=(0.9, 0.99), eps=1e-15)
+    assert all(g["fused"] for g in fused.param_groups) and not plain.param_groups[0]["fused"]
+    for step in range(5):
+        grads = [torch.randn_like(decayed), torch.randn_like(table) * 10.0 ** -step]
+        for p, q, g in zip((decayed, table), twins, grads):
+            p.grad, q.grad = g.clone(), g.clone()
+        fused.step()
+        plain.step()
+    for p, q in zip((decayed, table), twins):
+        torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-7)
+    assert not fusable([torch.nn.Parameter(torch.zeros(2, dtype=torch.float64)).to("meta")])
+    assert not fusable([])

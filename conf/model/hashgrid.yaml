@@ -32,6 +32,9 @@ adam_beta2: 0.99
 adam_eps: 1.0e-15
 weight_decay: 1.0e-6
 last_interval: far   # the background lies beyond the box
-micro_batch: 256
+# the whole batch at once: the table's gradient is zero-filled and added in full once per micro-batch, so at 256
+# the step spent more time on that than on the MLPs (bench step, one thread, AMD EPYC: ~10k rays/s at 256,
+# ~21k at 1024); with a grid the kept samples are few
+micro_batch: 1024
 occupancy: true    # skip the samples in empty space (nerf_lab/occupancy.py)
 aabb: auto         # the scene's box [x_min, y_min, z_min, x_max, y_max, z_max]; auto: from the scene
