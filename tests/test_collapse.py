@@ -118,6 +118,7 @@ def test_a_restart_starts_fresh_with_the_next_seed_and_keeps_the_run_dir_consist
     assert any(not torch.equal(first[n], v) for n, v in objects["system"].state_dict().items())
 
 
+@pytest.mark.slow  # two 150-step runs of the CPU preset (108 s on an AVX2-only CPU)
 def test_the_old_preset_collapses_on_a_mostly_empty_scene_and_the_defaults_train(tmp_path, scene_cache):
     """The thin scene (a small dark object, ~5% of the pixels): the CPU preset as it was (paper's infinite
     last interval, no precrop) renders only the background; with the defaults it learns the object."""

@@ -106,6 +106,7 @@ def test_two_processes_train_the_one_process_weights(ddp_run, tmp_path, scene_ca
     assert a["cost"]["rays_trained"] == b["cost"]["rays_trained"] and a["cost"]["world_size"] == 1
 
 
+@pytest.mark.slow  # two DDP jobs of two processes each (35 s on an AVX2-only CPU)
 def test_a_ddp_multirun_makes_its_job_dirs_and_nothing_else(tmp_path, scene_cache):
     cwd, sweep = tmp_path / "cwd", tmp_path / "sweep"
     cwd.mkdir()
@@ -155,6 +156,7 @@ class RankPoison(pl.Callback):
         torch.save({k: v.detach().cpu() for k, v in pl_module.state_dict().items()}, self.out / f"rank{trainer.global_rank}.pt")
 
 
+@pytest.mark.slow  # two more DDP runs (27 s on an AVX2-only CPU)
 def test_a_non_finite_loss_or_gradient_on_one_rank_is_skipped_by_every_rank(tmp_path, scene_cache):
     run, out = tmp_path / "run", tmp_path / "weights"
     poison = ["+callbacks.poison._target_=test_ddp.RankPoison", "+callbacks.poison.rank=1",

@@ -188,6 +188,7 @@ def test_bad_distill_values_are_named():
         Distillation(teacher="x", objective=DistillObjective(), novel_fraction=1.0)
 
 
+@pytest.mark.slow  # 93 s on an AVX2-only CPU: the whole grid, every job
 def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_path, scene_cache):
     """``python train.py -m experiment=distillation``, shrunk: every job ends ok, the distilled students read
     their teachers' dirs, and the time-matched students train for as long as their distilled runs took."""
@@ -222,7 +223,8 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
         assert metrics[f"student_time_{t}"]["quality"]["train_mse"] is not None
 
 
-@pytest.mark.parametrize("teacher_setting", [["model=default", "model.n_coarse=8", "model.n_fine=8"],
+@pytest.mark.parametrize("teacher_setting", [pytest.param(["model=default", "model.n_coarse=8", "model.n_fine=8"],
+                                                          marks=pytest.mark.slow),  # the 8x256 teacher's test pass
                                              ["loss=huber"],
                                              ["loss=ssim", "data.batch_mode=patches", "data.patch_size=12"]])
 def test_any_teacher_architecture_and_loss_works(teacher_setting, tmp_path, scene_cache):

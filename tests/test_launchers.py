@@ -156,6 +156,7 @@ def test_submitit_local_sweep_runs_each_job_and_the_report_reads_it(tmp_path, sc
     assert "0.001" in table and "0.002" in table
 
 
+@pytest.mark.slow  # a search, then its resumption (28 s on an AVX2-only CPU)
 def test_optuna_search_stores_its_study_resumes_it_and_records_failed_trials(tmp_path, scene_cache):
     import optuna
 

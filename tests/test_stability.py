@@ -16,12 +16,16 @@ from conftest import compose_train
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from nerf_lab.device import cpu_has_bf16
 from nerf_lab.encoding import frequency_encode
 from nerf_lab.fields import NeRFField
 from nerf_lab.rendering import LAST_DELTA, MAX_DENSITY, RaySamplingConfig, composite, render_rays
 from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
 
 MODES = ["float64", "float32", "bf16-autocast"]
+#: a CPU without oneDNN's bf16 kernels (AVX2 only) emulates bf16 GEMMs ~40x slower than float32 and
+#: ``trainer.precision=auto`` never takes bf16 there: its long bf16 training runs go with the slow tests
+slow_without_bf16_kernels = pytest.mark.slow if not cpu_has_bf16() else pytest.mark.bf16_kernels
 INF, NAN = float("inf"), float("nan")
 
 
@@ -501,6 +505,7 @@ def logged_losses(output_dir: Path) -> dict[int, float]:
         return {int(r["step"]): float(r["train/loss"]) for r in csv.DictReader(f) if r.get("train/loss")}
 
 
+@slow_without_bf16_kernels
 def test_bf16_mixed_training_is_finite_and_tracks_float32(tmp_path, scene_cache):
     from nerf_lab.run import train
 
@@ -536,6 +541,8 @@ def nudge_parameters_one_ulp(module: torch.nn.Module, seed: int) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.skipif(not cpu_has_bf16(), reason="no oneDNN bf16 kernels on this CPU (AVX2 only): 500 emulated bf16 "
+                    "steps of the preset would take over an hour, and precision=auto trains in float32 here")
 def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cache, monkeypatch):
     """The default preset on the default scene, 500 steps, bf16-mixed against float32 (same seed, same ray
     batches): test PSNR within 0.3 dB, and the loss curve's 100-step window means within 2% of float32's.
