@@ -9,10 +9,10 @@ import sys
 import pytest
 import torch
 
-from nerf_lab.allocator import keep_freed_memory
-from nerf_lab.fields import NeRFField
 from nerf_lab import fused as fused_module
+from nerf_lab.allocator import keep_freed_memory
 from nerf_lab.device import cpu_has_bf16
+from nerf_lab.fields import NeRFField
 from nerf_lab.fused import fused_kernel_available, linear_relu
 
 PAGE_FAULTS = """

@@ -23,9 +23,6 @@ from nerf_lab.rendering import LAST_DELTA, MAX_DENSITY, RaySamplingConfig, compo
 from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
 
 MODES = ["float64", "float32", "bf16-autocast"]
-#: a CPU without oneDNN's bf16 kernels (AVX2 only) emulates bf16 GEMMs ~40x slower than float32 and
-#: ``trainer.precision=auto`` never takes bf16 there: its long bf16 training runs go with the slow tests
-slow_without_bf16_kernels = pytest.mark.slow if not cpu_has_bf16() else pytest.mark.bf16_kernels
 INF, NAN = float("inf"), float("nan")
 
 
@@ -503,6 +500,12 @@ TRAIN_OVERRIDES = ["model=small", "trainer.max_steps=300", "trainer.val_check_in
 def logged_losses(output_dir: Path) -> dict[int, float]:
     with open(output_dir / "logs" / "metrics.csv", newline="") as f:
         return {int(r["step"]): float(r["train/loss"]) for r in csv.DictReader(f) if r.get("train/loss")}
+
+
+def slow_without_bf16_kernels(test):
+    """A CPU without oneDNN's bf16 kernels (AVX2 only) emulates bf16 GEMMs ~40x slower than float32 and
+    ``trainer.precision=auto`` never takes bf16 there: there a long bf16 training test goes with the slow ones."""
+    return test if cpu_has_bf16() else pytest.mark.slow(test)
 
 
 @slow_without_bf16_kernels
