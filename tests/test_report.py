@@ -137,3 +137,31 @@ def test_a_seed_conclusion_holds_fails_or_is_within_the_seed_spread():
     assert "one seed each" in beats("B", "C")(table([30.0], [25.0]))
     assert beats("B", None)(table([30.0], [25.0])).startswith("did not hold (30 against A's 35")  # None: the best other
     assert beats("B", "D")(table([30.0], [25.0])) == "not run here"
+
+
+def test_settings_are_named_by_what_tells_them_apart():
+    from nerf_lab.report.collect import short_names
+
+    frontier = ["frontier_setting=mlp,grid.budget=00\\:00\\:10\\:00", "frontier_setting=hashgrid,grid.budget=00\\:00\\:10\\:00",
+                "frontier_setting=hashgrid,grid.budget=00\\:00\\:10\\:00,model.field.max_resolution=64"]
+    assert list(short_names(frontier).values()) == ["mlp", "hashgrid", "hashgrid,max_resolution=64"]
+    two_keys = ["frontier_setting=mlp,grid.budget=00\\:00\\:02\\:00", "frontier_setting=mlp,grid.budget=00\\:00\\:05\\:00"]
+    assert list(short_names(two_keys).values()) == ["00:00:02:00", "00:00:05:00"]
+    both_vary = ["frontier_setting=mlp,grid.budget=2", "frontier_setting=hashgrid,grid.budget=5"]
+    assert list(short_names(both_vary).values()) == ["frontier_setting=mlp,budget=2", "frontier_setting=hashgrid,budget=5"]
+    same_last_name = ["model.lr=1,optimizer.lr=2", "model.lr=2,optimizer.lr=2", "model.lr=3,optimizer.lr=1"]
+    assert short_names(same_last_name) == {s: s for s in same_last_name}  # lr=… twice would say nothing
+    assert short_names(["mse", "huber"]) == {"mse": "mse", "huber": "huber"}
+    assert short_names(["model.lr=0.1"]) == {"model.lr=0.1": "model.lr=0.1"}  # a lone run keeps its whole name
+
+
+def test_each_sweep_of_a_table_keeps_its_own_command(tmp_path):
+    from nerf_lab.report import Run, commands_of
+
+    def run(sweep: str, seed: int, loss: str) -> Run:
+        return Run(tmp_path / sweep / f"{loss}_s{seed}", "loss_zoo", loss, seed, 0, {"status": "ok"},
+                   [f"seed={seed}", f"loss={loss}", "experiment=loss_zoo"], ["loss"])
+
+    commands = commands_of([run("a", 0, "mse"), run("a", 0, "huber"), run("b", 1, "mse")])
+    assert commands == ["python train.py -m seed=0 experiment=loss_zoo loss=mse,huber",
+                        "python train.py -m seed=1 loss=mse experiment=loss_zoo"]

@@ -22,7 +22,7 @@ from nerf_lab.report.collect import Run, by_experiment, collect_runs, run_dirs
 from nerf_lab.report.curves import Curve, read_curve
 from nerf_lab.report.tables import build_table, conclusions, csv_text, markdown
 
-__all__ = ["Curve", "Run", "build_table", "by_experiment", "collect_runs", "command_of", "main", "read_curve", "run_dirs", "write_report"]
+__all__ = ["Curve", "Run", "build_table", "by_experiment", "collect_runs", "command_of", "commands_of", "main", "read_curve", "run_dirs", "write_report"]
 
 
 def file_stem(title: str) -> str:
@@ -57,6 +57,14 @@ def command_of(runs: list[Run]) -> str:
     return " ".join(parts)
 
 
+def commands_of(runs: list[Run]) -> list[str]:
+    """The command line of each sweep (the runs' common parent dir) or single run among ``runs``."""
+    sweeps: dict[Path, list[Run]] = {}
+    for run in runs:
+        sweeps.setdefault(run.dir.parent if run.swept else run.dir, []).append(run)
+    return list(dict.fromkeys(command_of(group) for group in sweeps.values()))
+
+
 def write_report(paths: list[Path], out: Path) -> Path:
     """The whole report of the runs under ``paths`` into ``out``. Returns the index's path."""
     from nerf_lab.report import plots
@@ -72,7 +80,7 @@ def write_report(paths: list[Path], out: Path) -> Path:
         stem = file_stem(title)
         write_text_atomically(out / f"{stem}.md", f"## {title}\n\n{text}\n{machine}\n\n" + "\n".join(lines) + "\n")
         write_text_atomically(out / f"{stem}.csv", csv_text(table))
-        sections += [f"## {title}", "", "```bash", command_of(group), "```", "", text, machine, ""]
+        sections += [f"## {title}", "", "```bash", *commands_of(group), "```", "", text, machine, ""]
         if lines:
             sections += ["Against the seed report:", "", *lines, ""]
         sections += [f"([{stem}.csv]({stem}.csv))", ""]

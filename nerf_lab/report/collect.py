@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -143,12 +143,57 @@ def collect_runs(paths: list[Path]) -> list[Run]:
 
 def by_experiment(runs: list[Run]) -> dict[str, tuple[str, list[Run]]]:
     """The runs in tables: one per experiment and scene. Title -> (experiment, its runs); the title is the
-    experiment's name, with the scene after it where the experiment ran on more than one."""
+    experiment's name, with the scene after it where the experiment ran on more than one. Within a table the
+    settings are named by what tells them apart (``short_names``)."""
     groups: dict[tuple[str, str], list[Run]] = {}
     for run in sorted(runs, key=lambda r: (r.order, r.seed if r.seed is not None else -1)):
         groups.setdefault((run.experiment or "runs", run.scene), []).append(run)
     scenes: dict[str, int] = {}
     for experiment, _ in groups:
         scenes[experiment] = scenes.get(experiment, 0) + 1
-    return {(experiment if scenes[experiment] == 1 else f"{experiment} ({scene})"): (experiment, group)
-            for (experiment, scene), group in groups.items()}
+    named = {}
+    for (experiment, scene), group in groups.items():
+        names = short_names([r.setting for r in group])
+        named[experiment if scenes[experiment] == 1 else f"{experiment} ({scene})"] = (
+            experiment, [replace(r, setting=names[r.setting]) for r in group])
+    return named
+
+
+def setting_parts(setting: str) -> list[str]:
+    """``a=1,b=x,y`` -> ``["a=1", "b=x,y"]``: a comma starts a new part only where a ``key=`` follows."""
+    parts: list[str] = []
+    for piece in setting.split(","):
+        if parts and "=" not in piece:
+            parts[-1] += "," + piece
+        else:
+            parts.append(piece)
+    return parts
+
+
+def short_names(settings: list[str]) -> dict[str, str]:
+    """Each setting's name within its table: the ``key=value`` parts that every setting shares dropped (a
+    one-valued key of the sweep, ``grid.budget=00:00:10:00``), the value alone of the one key that every
+    setting sets (``frontier_setting=mlp`` -> ``mlp``), other keys by their last dotted name where that is
+    unique (``max_resolution=64``); Hydra's ``\\:`` unescaped. Names that would no longer differ keep their full form."""
+    unique = list(dict.fromkeys(settings))
+    if len(unique) == 1:
+        return {unique[0]: unique[0].replace("\\:", ":")}
+    parts = {s: setting_parts(s) for s in unique}
+    common = {p for p in parts[unique[0]] if "=" in p and all(p in ps for ps in parts.values())}
+    kept = {s: [p for p in ps if p not in common] or ps for s, ps in parts.items()}
+    keys = list(dict.fromkeys(p.split("=", 1)[0] for ps in kept.values() for p in ps if "=" in p))
+    everywhere = [k for k in keys if all(any(p.startswith(k + "=") for p in ps) for ps in kept.values())]
+    bare = everywhere[0] if len(everywhere) == 1 else None  # the one key every setting sets: its value alone
+    last_names = len({k.rsplit(".", 1)[-1] for k in keys}) == len(keys)
+
+    def label(part: str) -> str:
+        if "=" not in part:
+            return part
+        key, value = part.split("=", 1)
+        return value if key == bare else (key.rsplit(".", 1)[-1] if last_names else key) + "=" + value
+
+    kept = {s: [label(p) for p in ps] for s, ps in kept.items()}
+    short = {s: ",".join(ps).replace("\\:", ":") for s, ps in kept.items()}
+    if len(set(short.values())) < len(unique):
+        return {s: s for s in unique}
+    return short
