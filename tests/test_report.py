@@ -165,3 +165,20 @@ def test_each_sweep_of_a_table_keeps_its_own_command(tmp_path):
     commands = commands_of([run("a", 0, "mse"), run("a", 0, "huber"), run("b", 1, "mse")])
     assert commands == ["python train.py -m seed=0 experiment=loss_zoo loss=mse,huber",
                         "python train.py -m seed=1 loss=mse experiment=loss_zoo"]
+
+
+def test_a_setting_run_apart_with_its_own_override_is_its_own_column(tmp_path):
+    from nerf_lab.report import Run, by_experiment
+
+    def run(sweep: str, seed: int, overrides: list[str]) -> Run:
+        setting = overrides[0].split("=", 1)[1]  # what the sweep's one swept key says
+        return Run(tmp_path / sweep / f"{setting}_s{seed}", "frontier", setting, seed, 0, {"status": "ok"},
+                   [f"seed={seed}", *overrides, "experiment=frontier", "data.scene=glossy"], ["frontier_setting"])
+
+    base = run("a", 0, ["frontier_setting=hashgrid"])
+    small = run("b", 0, ["frontier_setting=hashgrid", "model.field.max_resolution=64"])
+    small_again = run("c", 1, ["frontier_setting=hashgrid", "model.field.max_resolution=64"])
+    mlp = run("a", 0, ["frontier_setting=mlp"])
+    (_, group), = by_experiment([base, small, small_again, mlp]).values()
+    assert sorted({(r.setting, r.seed) for r in group}) == [
+        ("hashgrid", 0), ("hashgrid,max_resolution=64", 0), ("hashgrid,max_resolution=64", 1), ("mlp", 0)]
