@@ -182,3 +182,22 @@ def test_a_setting_run_apart_with_its_own_override_is_its_own_column(tmp_path):
     (_, group), = by_experiment([base, small, small_again, mlp]).values()
     assert sorted({(r.setting, r.seed) for r in group}) == [
         ("hashgrid", 0), ("hashgrid,max_resolution=64", 0), ("hashgrid,max_resolution=64", 1), ("mlp", 0)]
+
+
+def test_a_collapsed_run_is_marked_with_its_restarts(tmp_path):
+    from nerf_lab.report import Run, build_table
+    from nerf_lab.report.tables import csv_text, markdown
+
+    def run(loss: str, seed: int, collapsed: bool, restarts: int) -> Run:
+        metrics = {"status": "ok", "quality": {"test": {"psnr": 13.48 if collapsed else 26.8}},
+                   "collapse_guard": {"final_collapsed": collapsed, "restarts": restarts}}
+        return Run(tmp_path / f"{loss}_s{seed}", "loss_zoo", loss, seed, 0, metrics, [], ["loss"])
+
+    table = build_table("loss_zoo", [run("mse", 0, False, 0), run("mse", 1, False, 1), run("huber", 0, True, 2),
+                                     run("huber", 1, False, 0)])
+    assert table.collapsed == {"mse": (0, 1), "huber": (1, 2)}
+    assert table.settings == ["huber", "mse"]
+    assert "| collapsed to the empty scene | **1 of 2** (2 restarts) | 0 of 2 (1 restart) |" in markdown(table)
+    assert "collapsed seeds, restarts,1,2,0,1" in csv_text(table)
+    calm = build_table("loss_zoo", [run("mse", 0, False, 0)])
+    assert "collapsed" not in markdown(calm)  # no row where no run collapsed or restarted

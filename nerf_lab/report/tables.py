@@ -72,6 +72,7 @@ class Table:
     failed: dict[str, str]
     rows: list[tuple[str, str, str, bool | None, dict[str, Cell]]]
     seeds: dict[str, int]
+    collapsed: dict[str, tuple[int, int]] | None = None  # setting -> (its seeds whose final weights collapsed, restarts)
 
     def cell(self, key: str, setting: str) -> Cell:
         return next(cells[setting] for _, k, _, _, cells in self.rows if k == key)
@@ -92,7 +93,16 @@ def build_table(experiment: str, runs: list[Run]) -> Table:
         if any(c.values for c in cells.values()):
             rows.append((label, key, spec, higher, cells))
     seeds = {s: sum(1 for r in runs if r.setting == s and r.ok) for s in settings}
-    return Table(experiment, settings, failed, rows, seeds)
+    collapsed = {s: (sum(1 for r in runs if r.setting == s and r.ok and r.value("collapse_guard.final_collapsed") is True),
+                     sum(int(r.value("collapse_guard.restarts") or 0) for r in runs if r.setting == s and r.ok))
+                 for s in settings}
+    return Table(experiment, settings, failed, rows, seeds, collapsed)
+
+
+def collapse_text(collapsed: int, seeds: int, restarts: int) -> str:
+    """``**1 of 1** (2 restarts)``: how many of a setting's seeds ended as the empty scene (the collapse guard)."""
+    count = f"**{collapsed} of {seeds}**" if collapsed else f"0 of {seeds}"
+    return count + (f" ({restarts} restart{'s' if restarts != 1 else ''})" if restarts else "")
 
 
 def markdown(table: Table) -> str:
@@ -104,6 +114,9 @@ def markdown(table: Table) -> str:
         lines.append("| status | " + " | ".join(f"**{table.failed[s]}**" if s in table.failed else "ok"
                                                for s in table.settings) + " |")
     lines.append("| seeds | " + " | ".join(str(table.seeds[s]) for s in table.settings) + " |")
+    if table.collapsed and any(c or r for c, r in table.collapsed.values()):
+        lines.append("| collapsed to the empty scene | " + " | ".join(
+            collapse_text(table.collapsed[s][0], table.seeds[s], table.collapsed[s][1]) for s in table.settings) + " |")
     for label, key, spec, _, cells in table.rows:
         lines.append(f"| {label} | " + " | ".join(cells[s].text(spec) for s in table.settings) + " |")
         if any(key in published.get(s, {}) for s in table.settings):
@@ -118,6 +131,8 @@ def csv_text(table: Table) -> str:
     writer = csv.writer(out)
     writer.writerow(["metric", *[f"{s} {part}" for s in table.settings for part in ("mean", "std")]])
     writer.writerow(["status", *[x for s in table.settings for x in (table.failed.get(s, "ok"), "")]])
+    if table.collapsed:
+        writer.writerow(["collapsed seeds, restarts", *[x for s in table.settings for x in table.collapsed[s]]])
     for label, _, _, _, cells in table.rows:
         writer.writerow([label, *[("" if v is None else repr(v)) for s in table.settings
                                   for v in (cells[s].mean, cells[s].std)]])
