@@ -198,6 +198,6 @@ def test_a_collapsed_run_is_marked_with_its_restarts(tmp_path):
     assert table.collapsed == {"mse": (0, 1), "huber": (1, 2)}
     assert table.settings == ["huber", "mse"]
     assert "| collapsed to the empty scene | **1 of 2** (2 restarts) | 0 of 2 (1 restart) |" in markdown(table)
-    assert "collapsed seeds, restarts,1,2,0,1" in csv_text(table)
+    assert "collapsed seeds and restarts,1,2,0,1" in csv_text(table)
     calm = build_table("loss_zoo", [run("mse", 0, False, 0)])
     assert "collapsed" not in markdown(calm)  # no row where no run collapsed or restarted

@@ -132,7 +132,7 @@ def csv_text(table: Table) -> str:
     writer.writerow(["metric", *[f"{s} {part}" for s in table.settings for part in ("mean", "std")]])
     writer.writerow(["status", *[x for s in table.settings for x in (table.failed.get(s, "ok"), "")]])
     if table.collapsed:
-        writer.writerow(["collapsed seeds, restarts", *[x for s in table.settings for x in table.collapsed[s]]])
+        writer.writerow(["collapsed seeds and restarts", *[x for s in table.settings for x in table.collapsed[s]]])
     for label, _, _, _, cells in table.rows:
         writer.writerow([label, *[("" if v is None else repr(v)) for s in table.settings
                                   for v in (cells[s].mean, cells[s].std)]])
