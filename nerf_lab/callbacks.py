@@ -286,12 +286,13 @@ class CollapseGuard(pl.Callback):
         will_restart = self.restart and getattr(trainer, "collapse_restarts", 0) < self.max_restarts and not distributed
         log.warning(
             "collapse detected at step %d: the foreground training rays render as the background "
-            "(%.0f%% of them; fg opacity %.3f, fg PSNR %.2f dB, not improving). %s Things to try: "
+            "(%.0f%% of them; fg opacity %.3f, fg PSNR %.2f dB, not improving). %s Things to try: %s"
             "data.precrop_steps (train on the image centre first), a lower model.lr, "
             "model.last_interval=far, another seed.", step, 100 * self.history[-1]["fg_background_share"],
             self.history[-1]["fg_opacity"], self.history[-1]["fg_psnr"],
             "Restarting from a fresh initialisation with the next seed." if will_restart else
-            "Training goes on (no restart under DDP)." if self.restart and distributed else "Training goes on.")
+            "Training goes on (no restart under DDP)." if self.restart and distributed else "Training goes on.",
+            loss_hint(getattr(getattr(trainer, "lightning_module", None), "loss", None)))
         if will_restart:
             self.restart_requested = True
             trainer.should_stop = True
@@ -299,6 +300,20 @@ class CollapseGuard(pl.Callback):
     def summary(self) -> dict:
         return {"collapse_detected": self.collapse_step is not None, "collapse_step": self.collapse_step,
                 "checks": len(self.history), "last_check": self.history[-1] if self.history else None}
+
+
+def loss_hint(loss) -> str:
+    """What to try first where the loss itself takes away the pull of the foreground's large early residuals
+    (README: Experiments and the report, ``loss_zoo`` on mic: Huber and pure SSIM collapsed on every seed where
+    MSE and log-cosh trained); "" for other losses."""
+    from nerf_lab.losses import HuberLoss, SSIMLoss
+
+    if isinstance(loss, HuberLoss):
+        return (f"loss=mse or loss=log_cosh (Huber caps each residual's gradient at loss.delta={loss.delta:g}, "
+                "which weakens the pull of the foreground's large early residuals), ")
+    if isinstance(loss, SSIMLoss) and loss.mse_weight == 0:
+        return "loss=mse or loss=log_cosh (pure SSIM collapsed on a mostly empty real scene where they did not), "
+    return ""
 
 
 class InterruptCheckpoint(pl.Callback):

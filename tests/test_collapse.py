@@ -135,3 +135,20 @@ def test_the_old_preset_collapses_on_a_mostly_empty_scene_and_the_defaults_train
     assert new["collapse_guard"]["collapse_detected"] is False
     assert new["collapse_guard"]["last_check"]["fg_background_share"] < 0.5
     assert new["quality"]["test"]["psnr"] > old["quality"]["test"]["psnr"] + 3.0
+
+
+def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog):
+    from types import SimpleNamespace
+
+    from nerf_lab.callbacks import loss_hint
+    from nerf_lab.losses import HuberLoss, LogCoshLoss, MSELoss, SSIMLoss
+
+    assert "loss.delta=0.1" in loss_hint(HuberLoss(0.1)) and "loss=mse" in loss_hint(HuberLoss(0.1))
+    assert "loss=mse" in loss_hint(SSIMLoss())
+    assert loss_hint(SSIMLoss(mse_weight=0.5)) == loss_hint(MSELoss()) == loss_hint(LogCoshLoss()) == loss_hint(None) == ""
+    guard = CollapseGuard(restart=False)
+    guard.history = [{"fg_background_share": 1.0, "fg_opacity": 0.0, "fg_psnr": 4.3}]
+    trainer = SimpleNamespace(world_size=1, lightning_module=SimpleNamespace(loss=HuberLoss(0.1)))
+    with caplog.at_level("WARNING", logger="nerf_lab.callbacks"):
+        guard.on_collapse(trainer, 200)
+    assert "collapse detected at step 200" in caplog.text and "Things to try: loss=mse or loss=log_cosh" in caplog.text
