@@ -166,7 +166,9 @@ def render_grid(tables: dict[str, list[Run]], path: Path, view: int = 0) -> Path
             d = run.dir / "renders" / "test"
             top[k].imshow(iio.imread(d / f"r_{view}_rgb.png"))
             psnr = run.value("quality.test.psnr")
-            top[k].set_title(run.setting + ("" if psnr is None else f"\n{psnr:.2f} dB (all views)"), fontsize=7)
+            collapsed = run.value("collapse_guard.final_collapsed") is True
+            top[k].set_title(run.setting + ("" if psnr is None else f"\n{psnr:.2f} dB (all views)")
+                             + (", collapsed" if collapsed else ""), fontsize=7)
             if (d / f"r_{view}_depth.png").is_file():
                 bottom[k].imshow(iio.imread(d / f"r_{view}_depth.png"))
                 bottom[k].set_title("depth", fontsize=7)
