@@ -305,14 +305,15 @@ class CollapseGuard(pl.Callback):
 def loss_hint(loss) -> str:
     """What to try first where the loss itself takes away the pull of the foreground's large early residuals
     (README: Experiments and the report, ``loss_zoo`` on mic: Huber and pure SSIM collapsed on every seed where
-    MSE and log-cosh trained); "" for other losses."""
+    MSE and log-cosh trained; SSIM with loss.mse_weight=0.5 collapsed too); "" for other losses."""
     from nerf_lab.losses import HuberLoss, SSIMLoss
 
     if isinstance(loss, HuberLoss):
         return (f"loss=mse or loss=log_cosh (Huber caps each residual's gradient at loss.delta={loss.delta:g}, "
                 "which weakens the pull of the foreground's large early residuals), ")
-    if isinstance(loss, SSIMLoss) and loss.mse_weight == 0:
-        return "loss=mse or loss=log_cosh (pure SSIM collapsed on a mostly empty real scene where they did not), "
+    if isinstance(loss, SSIMLoss) and loss.mse_weight < 1:
+        return ("loss=mse or loss=log_cosh (SSIM collapsed on a mostly empty real scene with loss.mse_weight 0 and "
+                "0.5, where they did not), ")
     return ""
 
 

@@ -144,8 +144,8 @@ def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog)
     from nerf_lab.losses import HuberLoss, LogCoshLoss, MSELoss, SSIMLoss
 
     assert "loss.delta=0.1" in loss_hint(HuberLoss(0.1)) and "loss=mse" in loss_hint(HuberLoss(0.1))
-    assert "loss=mse" in loss_hint(SSIMLoss())
-    assert loss_hint(SSIMLoss(mse_weight=0.5)) == loss_hint(MSELoss()) == loss_hint(LogCoshLoss()) == loss_hint(None) == ""
+    assert "loss=mse" in loss_hint(SSIMLoss()) and "loss=mse" in loss_hint(SSIMLoss(mse_weight=0.5))
+    assert loss_hint(SSIMLoss(mse_weight=1.0)) == loss_hint(MSELoss()) == loss_hint(LogCoshLoss()) == loss_hint(None) == ""
     guard = CollapseGuard(restart=False)
     guard.history = [{"fg_background_share": 1.0, "fg_opacity": 0.0, "fg_psnr": 4.3}]
     trainer = SimpleNamespace(world_size=1, lightning_module=SimpleNamespace(loss=HuberLoss(0.1)))
