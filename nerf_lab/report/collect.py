@@ -161,19 +161,17 @@ def by_experiment(runs: list[Run]) -> dict[str, tuple[str, list[Run]]]:
 
 
 def distinguishing_settings(group: list[Run]) -> list[str]:
-    """Each run's setting within its table: its overrides that not every run of the table shares, seed
-    excluded, sorted (so that one setting from two sweeps, ``seed=1`` given apart, is one setting), where the
-    runs came from more than one sweep or differ in more than their sweep's keys; else ``Run.setting``."""
+    """Each run's setting within its table: where the runs came from more than one sweep, its overrides that
+    not every run of the table shares, seed excluded, sorted (so that one setting from two sweeps, ``seed=1``
+    given apart, is one setting); within one sweep (or for a lone run) ``Run.setting``, from its swept keys."""
+    if len(group) < 2 or (len({r.dir.parent for r in group}) == 1 and all(r.swept for r in group)):
+        return [r.setting for r in group]
+
     def parts(run: Run) -> list[str]:
         return sorted(o for o in run.overrides if "=" in o and o.split("=", 1)[0].lstrip("+~") != "seed")
 
-    if len(group) < 2:
-        return [r.setting for r in group]
     common = set(parts(group[0])).intersection(*(set(parts(r)) for r in group[1:]))
-    differing = [",".join(p for p in parts(r) if p not in common) for r in group]
-    if len({r.dir.parent for r in group}) == 1 and all(r.swept for r in group):
-        return [r.setting for r in group]  # one sweep: its swept keys name its settings, in its own order
-    return [d or r.setting for r, d in zip(group, differing)]
+    return [",".join(p for p in parts(r) if p not in common) or r.setting for r in group]
 
 
 def setting_parts(setting: str) -> list[str]:
