@@ -3,7 +3,7 @@
 # fine pass, an occupancy grid skipping empty space. Sized for a CPU: 8 levels of 4 features (the paper's 16 of
 # 2: the same 32 encoded values from half the corner gathers, 2.2x faster forward + backward here), 2^16
 # entries per level (the paper's NeRF: 2^19), a finest level of 256 (for working resolutions of 100-400
-# pixels; at 64x64 a finest level of 64 overfits less: glossy in 10 minutes, 27.97 dB at 64 (two seeds) against
+# pixels; at 64x64 a finest level of 64 overfits less: glossy in 10 minutes, 28.01 dB at 64 (three seeds) against
 # 26.60 at 128 and 26.69 at 256 (one each); README: Accuracy per second), 64 samples per ray.  The paper's:
 # model.field.n_levels=16 model.field.n_features=2 model.field.log2_table_size=19 model.field.max_resolution=2048
 # model.n_coarse=128
