@@ -49,6 +49,11 @@ system:
   coarse_field: ${model.coarse_field}
   fine_field: ${model.fine_field}   # null: a coarse-only model (model=hashgrid)
   loss: ${loss}
+  # the loss of the start-up's batches (data.precrop_steps): MSE, whose pull grows with the large early
+  # residuals of the foreground; with Huber or SSIM from the first step a mostly empty scene collapses to its
+  # background (README: Start-up). null: the run's loss from the first step
+  startup_loss:
+    _target_: nerf_lab.losses.MSELoss
   optimizer: ${optimizer}
   scheduler: ${scheduler}
   n_coarse: ${model.n_coarse}

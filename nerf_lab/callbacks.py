@@ -201,8 +201,10 @@ class CollapseGuard(pl.Callback):
     collapsed when more than ``background_share`` of them look like background; ``patience`` collapsed
     checks in a row, after ``min_step``, with fg PSNR not improving by ``min_improvement_db``, is a
     collapse. Then it warns once with what to try, records the step, and with ``restart`` asks the run
-    (``nerf_lab.run``) to start again from a fresh initialisation with the next seed, at most
-    ``max_restarts`` times.
+    (``nerf_lab.run``) to start again from a fresh initialisation with the next remedy of ``remedies`` (the
+    ladder of :mod:`nerf_lab.remedies`: each restart changes what is thought to cause the collapse), at most
+    ``max_restarts`` times. The run says which remedy comes next (``next_remedy``; None: none is left, and
+    the guard does not restart).
 
     Under DDP (more than one process) it never restarts: it warns and records the collapse, and training
     goes on. A restart moves the run dir's ``checkpoints/``, ``logs/`` and ``renders/`` aside and builds a
@@ -212,12 +214,20 @@ class CollapseGuard(pl.Callback):
 
     def __init__(self, check_every: int = 50, probe_rays: int = 512, min_step: int = 200, patience: int = 4,
                  background_share: float = 0.9, colour_tol: float = 0.1, min_improvement_db: float = 0.5,
-                 restart: bool = True, max_restarts: int = 2) -> None:
-        if check_every < 1 or probe_rays < 1 or patience < 1 or max_restarts < 0:
-            from nerf_lab.errors import UserInputError
+                 restart: bool = True, max_restarts: int = 2,
+                 remedies: tuple[str, ...] = ("mse_startup", "longer_startup", "lower_lr", "next_seed")) -> None:
+        from nerf_lab.errors import UserInputError
+        from nerf_lab.remedies import REMEDIES
 
+        if check_every < 1 or probe_rays < 1 or patience < 1 or max_restarts < 0:
             raise UserInputError("callbacks.collapse_guard: check_every, probe_rays and patience must be >= 1, "
                              "max_restarts >= 0")
+        unknown = [r for r in remedies or () if r not in REMEDIES]
+        if unknown:
+            raise UserInputError(f"callbacks.collapse_guard.remedies: unknown {unknown}; the remedies are {list(REMEDIES)}")
+        self.remedies = list(remedies or ())
+        #: what the next restart would change (set by the run from the ladder; None: no restart left)
+        self.next_remedy: str | None = None
         self.check_every, self.probe_rays, self.min_step, self.patience = check_every, probe_rays, min_step, patience
         self.background_share, self.colour_tol = background_share, colour_tol
         self.min_improvement_db = min_improvement_db
@@ -285,14 +295,15 @@ class CollapseGuard(pl.Callback):
     def on_collapse(self, trainer, step: int) -> None:
         self.collapse_step = step
         distributed = int(getattr(trainer, "world_size", 1) or 1) > 1
-        will_restart = self.restart and getattr(trainer, "collapse_restarts", 0) < self.max_restarts and not distributed
+        will_restart = (self.restart and getattr(trainer, "collapse_restarts", 0) < self.max_restarts
+                        and self.next_remedy is not None and not distributed)
         log.warning(
             "collapse detected at step %d: the foreground training rays render as the background "
             "(%.0f%% of them; fg opacity %.3f, fg PSNR %.2f dB, not improving). %s Things to try: %s"
             "data.precrop_steps (train on the image centre first), a lower model.lr, "
             "model.last_interval=far, another seed.", step, 100 * self.history[-1]["fg_background_share"],
             self.history[-1]["fg_opacity"], self.history[-1]["fg_psnr"],
-            "Restarting from a fresh initialisation with the next seed." if will_restart else
+            f"Restarting from a fresh initialisation with the next remedy: {self.next_remedy}." if will_restart else
             "Training goes on (no restart under DDP)." if self.restart and distributed else "Training goes on.",
             loss_hint(getattr(getattr(trainer, "lightning_module", None), "loss", None)))
         if will_restart:

@@ -68,11 +68,30 @@ SCENE_DERIVED = {"data.background": "background", "data.near": "near", "data.far
                  "model.field.use_viewdirs": "use_viewdirs", "model.aabb": "aabb"}
 
 
+#: The longest start-up (NeRF's precrop_iters), and the share of a run's length that a start-up takes below it.
+STARTUP_MAX_STEPS, STARTUP_SHARE = 500, 0.2
+
+
+def startup_length(max_steps, max_time) -> tuple[int, float | None]:
+    """The start-up's length for ``data.precrop_steps=auto`` / ``data.precrop_seconds=auto``: a fifth of the
+    run's steps, at most 500 (a 300-step run crops 60, a 3500-step one 500), and, for a run with a wall-clock
+    budget (``trainer.max_time``), also at most a fifth of that budget. Returns (steps, seconds or None)."""
+    from nerf_lab.system import max_time_seconds
+
+    steps = STARTUP_MAX_STEPS
+    if isinstance(max_steps, int) and max_steps >= 1:
+        steps = min(steps, int(max_steps * STARTUP_SHARE))
+    budget = max_time_seconds(max_time)
+    return steps, (round(budget * STARTUP_SHARE, 3) if budget else None)
+
+
 def derive_settings(cfg: DictConfig) -> DictConfig:
     """Fill every ``auto`` value of :data:`SCENE_DERIVED` — from the simulated scene's spec
-    (``data.scene``), or for real data ``use_viewdirs = true`` and ``model.aabb`` ±(far − near)/2 — and ``trainer.precision=auto`` from the
-    device (:func:`nerf_lab.device.auto_precision`), and record in ``settings_source`` where each value came
-    from (``scene``, ``default``, ``device`` or ``config`` for a value the user set)."""
+    (``data.scene``), or for real data ``use_viewdirs = true`` and ``model.aabb`` ±(far − near)/2 —, the
+    start-up's ``data.precrop_steps`` and ``data.precrop_seconds`` from the run's length
+    (:func:`startup_length`), and ``trainer.precision=auto`` from the device
+    (:func:`nerf_lab.device.auto_precision`), and record in ``settings_source`` where each value came
+    from (``scene``, ``default``, ``run length``, ``device`` or ``config`` for a value the user set)."""
     from nerf_lab.errors import UserInputError
 
     wanted = [key for key in SCENE_DERIVED if OmegaConf.select(cfg, key) == "auto"]
@@ -100,6 +119,12 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
             sources[key] = "default"
         else:
             raise UserInputError(f"{key}=auto needs a simulated scene (data.scene); set it for data.root")
+    for key in ("data.precrop_steps", "data.precrop_seconds"):  # the start-up follows the run's length
+        if OmegaConf.select(cfg, key) == "auto":
+            steps, seconds = startup_length(OmegaConf.select(cfg, "trainer.max_steps"),
+                                            OmegaConf.select(cfg, "trainer.max_time"))
+            OmegaConf.update(cfg, key, steps if key.endswith("steps") else seconds, merge=False)
+            sources[key] = "run length"
     if OmegaConf.select(cfg, "trainer.precision") == "auto":  # what the device supports, recorded in the recipe
         from nerf_lab.device import auto_precision
 
@@ -195,7 +220,8 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
     # collapse_detected: in any attempt; final_collapsed: the attempt whose weights were tested
     metrics["collapse_guard"] = {**final, "collapse_detected": final["collapse_detected"] or bool(restarts),
                                  "final_collapsed": final["collapse_detected"],
-                                 "restarts": len(restarts), "attempts": restarts, "seed": cfg.seed}
+                                 "restarts": len(restarts), "attempts": restarts, "seed": cfg.seed,
+                                 "remedies": [a["change"] for a in restarts]}
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
     return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
@@ -229,12 +255,18 @@ def stopped_run(system, trainer, callbacks, cfg: DictConfig) -> "RunStopped":
 def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "DistributedJob | None" = None):
     """Build the system, callbacks and trainer from ``cfg`` and fit. When the collapse guard asks for a
     restart, the collapsed attempt's ``checkpoints/``, ``logs/`` and ``renders/`` move to
-    ``attempts/<k>/`` and everything is built again from a fresh initialisation with the next seed, as a
-    run started with that seed would be (``cfg.seed`` and the saved recipe then hold the seed that made
-    the final weights); under DDP the guard does not restart (:class:`~nerf_lab.callbacks.CollapseGuard`).
-    Returns (system, trainer, callbacks, the collapsed attempts)."""
+    ``attempts/<k>/``, the next remedy of the guard's ladder (:mod:`nerf_lab.remedies`) changes ``cfg``, and
+    everything is built again from a fresh initialisation, as a run started with the changed config would
+    be (``cfg`` and the saved recipe then hold the config that made the final weights); under DDP the
+    guard does not restart (:class:`~nerf_lab.callbacks.CollapseGuard`). Returns (system, trainer,
+    callbacks, the collapsed attempts, each with the remedy applied after it)."""
+    import copy
+
+    from nerf_lab.remedies import apply_next
+
     out = Path(cfg.paths.output_dir)
     attempts: list[dict[str, Any]] = []
+    rungs_used = 0  # of the guard's remedy ladder
     ckpt_path = cfg.get("ckpt_path")
     distillation = None
     while True:
@@ -248,13 +280,16 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
         loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
         trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
         trainer.collapse_restarts = len(attempts)  # read by the guard: may it restart again?
+        guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
+        if guard is not None:  # what a restart would change (on a copy: nothing changes unless it restarts)
+            pending = apply_next(copy.deepcopy(cfg), guard.remedies, rungs_used)
+            guard.next_remedy = pending[2] if pending is not None else None
         if trainer.world_size > 1:  # one line before any DDP process is started
             check_distributed(trainer.world_size, datamodule, distillation)
         if job is not None:
             job.track(trainer)
         with hydra_ddp_children():
             trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
-        guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
         if guard is None or not guard.restart_requested:
             return system, trainer, callbacks, attempts
         cost = next((c for c in callbacks if hasattr(c, "fit_seconds")), None)
@@ -263,15 +298,25 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
         for name in ("checkpoints", "logs", "renders"):
             if (out / name).exists():
                 os.replace(out / name, attempt_dir / name)
-        attempts.append({"seed": int(cfg.seed), "collapse_step": guard.collapse_step, "dir": str(attempt_dir),
-                         "train_wall_s": round(cost.fit_seconds, 3) if cost else 0.0,
-                         "train_step_s": round(cost.step_seconds, 3) if cost else 0.0,
-                         "last_check": guard.history[-1] if guard.history else None})
-        cfg.seed = int(cfg.seed) + 1
+        attempt = {"seed": int(cfg.seed), "collapse_step": guard.collapse_step, "dir": str(attempt_dir),
+                   "train_wall_s": round(cost.fit_seconds, 3) if cost else 0.0,
+                   "train_step_s": round(cost.step_seconds, 3) if cost else 0.0,
+                   "last_check": guard.history[-1] if guard.history else None}
+        rungs_used, remedy, change = apply_next(cfg, guard.remedies, rungs_used)
+        datamodule = rebuilt_for_remedy(cfg, datamodule)
+        attempts.append({**attempt, "remedy": remedy, "change": change})
         ckpt_path = None  # a fresh start, not a resume of the collapsed weights
         if recipe.is_file():
             OmegaConf.save(cfg, recipe)
-        log.warning("restart %d: seed %d", len(attempts), cfg.seed)
+        log.warning("restart %d after a collapse: %s", len(attempts), change)
+
+
+def rebuilt_for_remedy(cfg: DictConfig, datamodule):
+    """The data module after a remedy: the same (its views loaded once) with the start-up of ``cfg.data``."""
+    datamodule.precrop_steps = int(cfg.data.get("precrop_steps") or 0)
+    seconds = cfg.data.get("precrop_seconds")
+    datamodule.precrop_seconds = None if seconds is None else float(seconds)
+    return datamodule
 
 
 def check_distributed(world_size: int, datamodule, distillation=None) -> None:
@@ -420,7 +465,11 @@ def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str
     quality = {"test": means, "per_view": records, "test_views": len(records),
                "train_mse": sum(recent) / len(recent) if recent else None}  # the last 50 steps' mean
     quality["metric_sources"] = dict(getattr(system, "metric_notes", {}) or {})
-    return {"status": "ok", "quality": quality, "cost": cost,
+    startup = {"precrop_steps": getattr(datamodule, "precrop_steps", None),
+               "precrop_seconds": getattr(datamodule, "precrop_seconds", None),
+               "steps_trained": int(getattr(system, "startup_steps_trained", 0)),
+               "loss": type(system.startup_loss).__name__ if getattr(system, "startup_loss", None) is not None else None}
+    return {"status": "ok", "quality": quality, "cost": cost, "startup": startup,
             "image_size": [datamodule.splits["test"].height, datamodule.splits["test"].width],
             "depth_png_range": list(getattr(system, "depth_range", ()) or ()) or None,
             "config": OmegaConf.to_container(cfg, resolve=True)}

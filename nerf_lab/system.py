@@ -122,10 +122,14 @@ class NeRFSystem(pl.LightningModule):
         max_skipped_in_row: int = 25,
         occupancy: bool = False,
         occupancy_grid: Callable[..., nn.Module] | None = None,
+        startup_loss: nn.Module | None = None,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
         self.coarse_field, self.fine_field, self.loss = coarse_field, fine_field, loss
+        # the loss of the start-up's batches (the precrop; a batch's "startup" key says), None: ``loss`` always
+        self.startup_loss = startup_loss
+        self.startup_steps_trained = 0
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         if scheduler_interval not in ("step", "epoch"):
             from nerf_lab.errors import UserInputError
@@ -190,13 +194,21 @@ class NeRFSystem(pl.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer),
                                                          "interval": self.scheduler_interval}}
 
-    def loss_terms(self, out: Mapping[str, Tensor], target: Tensor, patch_size: int | None) -> dict[str, Tensor]:
-        """Named loss terms scaled by their coefficients: ``rgb_coarse``, ``rgb_fine``."""
+    def loss_for(self, batch: Mapping) -> nn.Module:
+        """The photometric loss of ``batch``: ``startup_loss`` for a start-up batch (where there is one), else
+        the run's ``loss``."""
+        return self.startup_loss if batch.get("startup") and self.startup_loss is not None else self.loss
+
+    def loss_terms(self, out: Mapping[str, Tensor], target: Tensor, patch_size: int | None,
+                   loss: nn.Module | None = None) -> dict[str, Tensor]:
+        """Named loss terms scaled by their coefficients: ``rgb_coarse``, ``rgb_fine``, with ``loss`` (the
+        run's loss when None)."""
+        loss = self.loss if loss is None else loss
         terms = {}
         if self.loss_weights.get("coarse", 0.0) and "rgb_coarse" in out:
-            terms["rgb_coarse"] = self.loss_weights["coarse"] * self.loss(out["rgb_coarse"], target, patch_size)
+            terms["rgb_coarse"] = self.loss_weights["coarse"] * loss(out["rgb_coarse"], target, patch_size)
         if self.fine_field is not None and self.loss_weights.get("fine", 0.0):
-            terms["rgb_fine"] = self.loss_weights["fine"] * self.loss(out["rgb"], target, patch_size)
+            terms["rgb_fine"] = self.loss_weights["fine"] * loss(out["rgb"], target, patch_size)
         return terms
 
     def _micro_batch_rows(self, batch: Mapping) -> int:
@@ -220,6 +232,7 @@ class NeRFSystem(pl.LightningModule):
         if distributed:
             self._draw_jitter_before_share(step, rank, n_rays, step_rows)
         starts = list(range(0, n_rays, step_rows))
+        loss = self.loss_for(batch)
         logged: dict[str, Tensor] = {}
         fine_sse, gt_values = torch.zeros((), device=self.device), 0
         step_samples = 0
@@ -232,10 +245,11 @@ class NeRFSystem(pl.LightningModule):
                               self.sampling, self.background, perturb=True, coarse_rgb=True, occupancy=self.occupancy)
             step_samples += int(out["samples"])
             if self.distill_objective is not None:
-                terms = self.distill_objective.terms(self.loss, out, batch, rows, self.loss_weights,
-                                                     self.sampling.far - self.sampling.near, self.loss_terms)
+                terms = self.distill_objective.terms(
+                    loss, out, batch, rows, self.loss_weights, self.sampling.far - self.sampling.near,
+                    lambda o, t, p: self.loss_terms(o, t, p, loss))
             else:
-                terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"))
+                terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"), loss)
             total = sum(terms.values())
             if not bool(torch.isfinite(total)):
                 non_finite = "loss " + ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in terms.items())
@@ -269,6 +283,7 @@ class NeRFSystem(pl.LightningModule):
             self.skip_step(optimizer, non_finite)
             return
         self.skipped_in_row = 0
+        self.startup_steps_trained += int(bool(batch.get("startup")))
         optimizer.step()
         scheduler = self.lr_schedulers()
         if scheduler is not None and self.scheduler_interval == "step":
@@ -371,10 +386,11 @@ class NeRFSystem(pl.LightningModule):
             self.trainer.should_stop = True
 
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        checkpoint["nerf_lab"] = {"skipped_steps": self.skipped_steps}
+        checkpoint["nerf_lab"] = {"skipped_steps": self.skipped_steps, "startup_steps": self.startup_steps_trained}
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         self.skipped_steps = int(checkpoint.get("nerf_lab", {}).get("skipped_steps", 0))
+        self.startup_steps_trained = int(checkpoint.get("nerf_lab", {}).get("startup_steps", 0))
 
     def on_train_epoch_end(self) -> None:
         scheduler = self.lr_schedulers()

@@ -40,13 +40,15 @@ def test_central_indices_and_the_sampler_crop_only_the_first_steps():
     assert index.numel() == 12 and rows.min() == 1 and rows.max() == 2 and cols.min() == 1 and cols.max() == 3
     assert set((index // 24).tolist()) == {0, 1}
     sampler = RayBatchSampler(48, 8, precrop=index, precrop_steps=3)
-    batches = list(sampler)
+    items = list(sampler)
+    assert [startup for _, startup in items] == [True] * 3 + [False] * 3  # each batch says if it is the start-up's
+    batches = [rows for rows, _ in items]
     assert len(batches) == 6
     assert all(set(b) <= set(index.tolist()) for b in batches[:3])
     later = [i for b in batches[3:] for i in b]
     assert not set(later) <= set(index.tolist())  # the whole image afterwards
     resumed = RayBatchSampler(48, 8, precrop=index, precrop_steps=3, start_step=3)
-    assert not set(i for b in resumed for i in b) <= set(index.tolist())  # a resumed run does not crop again
+    assert not set(i for b, _ in resumed for i in b) <= set(index.tolist())  # a resumed run does not crop again
 
 
 def test_warmup_rises_from_its_start_ratio_to_one_and_keeps_the_decay():
@@ -89,7 +91,7 @@ def test_guard_stays_quiet_on_a_healthy_run(tmp_path, scene_cache):
     assert guard["last_check"]["fg_background_share"] < 0.9
 
 
-def test_a_restart_starts_fresh_with_the_next_seed_and_keeps_the_run_dir_consistent(tmp_path, scene_cache):
+def test_a_restart_applies_its_remedy_records_it_and_keeps_the_run_dir_consistent(tmp_path, scene_cache):
     overrides = [*TINY, *QUICK_GUARD, "trainer.max_steps=10", "system.lpips_nets=[]", "system.turntable_frames=0",
                  "callbacks.collapse_guard.max_restarts=1", f"paths.cache_dir={scene_cache}"]
     cfg = compose_train(overrides, tmp_path / "run")
@@ -100,22 +102,50 @@ def test_a_restart_starts_fresh_with_the_next_seed_and_keeps_the_run_dir_consist
     metrics, objects = train(cfg)
     guard = metrics["collapse_guard"]
     assert guard["restarts"] == 1 and guard["attempts"][0]["seed"] == 0 and guard["attempts"][0]["collapse_step"] == 4
-    assert guard["seed"] == 1 and guard["final_collapsed"] is True  # the second attempt collapsed too: no more restarts
+    # the defaults' start-up loss is MSE already, so the ladder's first rung that changes something is the
+    # longer start-up: 10 steps' auto start-up of 2 becomes 5 (at most half the run); the seed stays
+    assert guard["attempts"][0]["remedy"] == "longer_startup"
+    assert guard["attempts"][0]["change"] == "start-up 2 -> 5 steps" and guard["remedies"] == ["start-up 2 -> 5 steps"]
+    assert metrics["startup"]["precrop_steps"] == 5 and metrics["startup"]["steps_trained"] == 5
+    assert guard["seed"] == 0 and guard["final_collapsed"] is True  # the second attempt collapsed too: no more restarts
     assert guard["collapse_detected"] is True
     assert metrics["cost"]["restarts_wall_s"] > 0 and metrics["cost"]["steps"] == 10
     # the collapsed attempt's files moved aside; the run dir's own are the final attempt's
     assert (out / "attempts" / "0" / "logs" / "metrics.csv").is_file()
     assert (out / "attempts" / "0" / "checkpoints" / "last.ckpt").is_file()
     assert torch.load(out / "checkpoints" / "last.ckpt", weights_only=False)["global_step"] == 10
-    assert OmegaConf.load(out / ".hydra" / "config.yaml").seed == 1 == metrics["config"]["seed"]
-    # a fresh initialisation: the same weights as a run started with seed 1 (and not those of attempt 0)
-    again = compose_train([*overrides, "seed=1", "callbacks.collapse_guard.restart=false"], tmp_path / "again")
+    recipe = OmegaConf.load(out / ".hydra" / "config.yaml")
+    assert recipe.data.precrop_steps == 5 == metrics["config"]["data"]["precrop_steps"] and recipe.seed == 0
+    # a fresh initialisation: the same weights as a run started with the remedied config (with zero density
+    # nothing trains, so attempt 0's weights are these too: the seed is the same)
+    again = compose_train([*overrides, "data.precrop_steps=5", "callbacks.collapse_guard.restart=false"], tmp_path / "again")
     zero_density(again)
     _, fresh = train(again)
-    first = torch.load(out / "attempts" / "0" / "checkpoints" / "last.ckpt", weights_only=False)["state_dict"]
     for name, value in objects["system"].state_dict().items():
         torch.testing.assert_close(value, fresh["system"].state_dict()[name], msg=name)
-    assert any(not torch.equal(first[n], v) for n, v in objects["system"].state_dict().items())
+
+
+def test_the_remedy_ladder_changes_the_config_one_rung_at_a_time(tmp_path):
+    from nerf_lab.remedies import apply_next
+
+    ladder = ["mse_startup", "longer_startup", "lower_lr", "next_seed"]
+    cfg = compose_train(["loss=huber", "system.startup_loss=null", "data.precrop_steps=0", "trainer.max_steps=1000"],
+                        tmp_path / "run")
+    assert apply_next(cfg, ladder, 0) == (1, "mse_startup", "start-up loss MSE, start-up of 100 steps")
+    assert cfg.system.startup_loss._target_ == "nerf_lab.losses.MSELoss" and cfg.data.precrop_steps == 100
+    assert apply_next(cfg, ladder, 1) == (2, "longer_startup", "start-up 100 -> 200 steps")
+    lr = OmegaConf.select(cfg, "optimizer.lr")
+    assert apply_next(cfg, ladder, 2) == (3, "lower_lr", f"lr {lr:g} -> {lr / 2:g}")
+    assert OmegaConf.select(cfg, "system.optimizer.lr") == lr / 2  # what the system is built with
+    assert apply_next(cfg, ladder, 3) == (4, "next_seed", "seed 0 -> 1") and cfg.seed == 1
+    assert apply_next(cfg, ladder, 4) is None
+    # a rung already in place is passed over; a start-up at half the run cannot grow
+    defaults = compose_train(["trainer.max_steps=10", "data.precrop_steps=5", "data.precrop_seconds=null"], tmp_path / "d")
+    assert apply_next(defaults, ["mse_startup", "longer_startup", "next_seed"], 0) == (3, "next_seed", "seed 0 -> 1")
+    timed = compose_train(["data.precrop_steps=50", "data.precrop_seconds=12"], tmp_path / "t")
+    assert apply_next(timed, ["longer_startup"], 0) == (1, "longer_startup", "start-up 50 -> 100 steps, 12 -> 24 s")
+    with pytest.raises(Exception, match="unknown \\['louder'\\]"):
+        CollapseGuard(remedies=["louder"])
 
 
 @pytest.mark.slow  # two 150-step runs of the CPU preset (108 s on an AVX2-only CPU)
@@ -137,6 +167,30 @@ def test_the_old_preset_collapses_on_a_mostly_empty_scene_and_the_defaults_train
     assert new["quality"]["test"]["psnr"] > old["quality"]["test"]["psnr"] + 3.0
 
 
+@pytest.mark.slow  # two 150-step runs of the CPU preset on the thin scene (~75 s each on an AVX2-only CPU, 1 thread)
+def test_huber_collapses_without_the_mse_start_up_and_trains_with_it(tmp_path, scene_cache):
+    """The cause, at test scale: on the thin scene (a small dark object on white, like mic) Huber caps each
+    residual's gradient at delta, so from the first step every ray pulls with the same force, the
+    background's many rays outvote the object's few and the field settles on the empty scene. With the
+    start-up's loss MSE (the default), whose pull grows with the residual, the object is in the field before
+    the zoo loss takes over, and it stays."""
+    common = ["data.scene=thin", "data.resolution=32", "trainer.max_steps=150", "loss=huber",
+              "system.lpips_nets=[]", "system.turntable_frames=0", "data.test_views=4", "data.val_views=1",
+              "trainer.val_check_interval=1000", "callbacks.model_checkpoint=null",
+              "callbacks.collapse_guard.restart=false", "callbacks.collapse_guard.check_every=25",
+              "callbacks.collapse_guard.min_step=100", "callbacks.collapse_guard.patience=2",
+              f"paths.cache_dir={scene_cache}"]
+    without, _ = train(compose_train([*common, "system.startup_loss=null"], tmp_path / "without"))
+    with_mse, _ = train(compose_train(common, tmp_path / "with"))
+    assert without["startup"]["loss"] is None and with_mse["startup"] == {
+        "precrop_steps": 30, "precrop_seconds": None, "steps_trained": 30, "loss": "MSELoss"}
+    assert without["collapse_guard"]["collapse_detected"] is True
+    assert without["collapse_guard"]["last_check"]["fg_background_share"] > 0.9
+    assert with_mse["collapse_guard"]["collapse_detected"] is False
+    assert with_mse["collapse_guard"]["last_check"]["fg_background_share"] < 0.5
+    assert with_mse["quality"]["test"]["psnr"] > without["quality"]["test"]["psnr"] + 3.0
+
+
 def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog):
     from types import SimpleNamespace
 
@@ -152,3 +206,83 @@ def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog)
     with caplog.at_level("WARNING", logger="nerf_lab.callbacks"):
         guard.on_collapse(trainer, 200)
     assert "collapse detected at step 200" in caplog.text and "Things to try: loss=mse or loss=log_cosh" in caplog.text
+
+
+def test_the_start_up_follows_the_runs_length():
+    from nerf_lab.run import startup_length
+
+    assert startup_length(300, None) == (60, None)  # a fifth of a short run
+    assert startup_length(2000, None) == (400, None)
+    assert startup_length(3500, None) == (500, None) == startup_length(5000, None)  # at most NeRF's 500
+    assert startup_length(1000000, "00:00:05:00") == (500, 60.0)  # a time budget: at most a fifth of it too
+    assert startup_length(-1, "00:00:01:00") == (500, 12.0)
+
+
+def test_auto_start_up_is_resolved_into_the_recipe(tmp_path):
+    from nerf_lab.run import derive_settings
+
+    cfg = derive_settings(compose_train(["trainer.max_steps=300"], tmp_path / "a"))
+    assert (cfg.data.precrop_steps, cfg.data.precrop_seconds) == (60, None)
+    assert cfg.settings_source["data.precrop_steps"] == "run length"
+    timed = derive_settings(compose_train(["trainer.max_time=00:00:02:00", "data.precrop_steps=100"], tmp_path / "b"))
+    assert (timed.data.precrop_steps, timed.data.precrop_seconds) == (100, 24.0)
+    assert timed.settings_source["data.precrop_steps"] == "config"
+
+
+def test_a_time_budgeted_start_up_ends_when_its_share_of_the_clock_is_spent():
+    from nerf_lab.data.datamodule import RayBatchSampler, StartupPhase
+
+    now = [0.0]
+    phase = StartupPhase(steps=10, seconds=2.5, clock=lambda: now[0])
+    seen = []
+    for step in range(12):
+        seen.append(phase.active(step))
+        now[0] += 1.0  # a second a step
+    assert seen == [True] * 3 + [False] * 9 and phase.end_step == 3
+    assert phase.active(2) and not phase.active(3)  # decided once: it stays ended
+    assert StartupPhase(4).end_step == 4 and not StartupPhase(0).active(0)
+    # the passes over the rays start where the start-up ended: the first pass covers every ray once
+    sampler = RayBatchSampler(48, 8, precrop=torch.arange(6), precrop_steps=10, precrop_seconds=2.5)
+    sampler.startup.clock = lambda: now[0]
+    items = []
+    for item in sampler:
+        items.append(item)
+        now[0] += 1.0
+    assert [s for _, s in items] == [True] * 3 + [False] * 3
+    later = RayBatchSampler(48, 8, precrop=torch.arange(6), precrop_steps=10, precrop_seconds=2.5, step_source=lambda: 6)
+    later.startup = sampler.startup
+    assert sorted(i for rows, _ in [*items[3:], *list(later)[:3]] for i in rows) == list(range(48))
+
+
+def test_start_up_patches_lie_in_the_centre_of_their_views():
+    from nerf_lab.data.blender import ViewSet
+    from nerf_lab.data.datamodule import PatchBatches
+
+    n, h, w = 3, 40, 60
+    image = torch.zeros(n, h, w, 3)
+    image[:, 10:30, 15:45] = 1.0  # the central half
+    views = ViewSet(images=image, alphas=torch.ones(n, h, w), poses=torch.eye(4).expand(n, 4, 4).clone(),
+                    focal=50.0, height=h, width=w, depths=None)
+    patches = PatchBatches(views, patch_size=8, n_patches=64, n_batches=4, precrop_frac=0.5)
+    torch.manual_seed(0)
+    start = patches[(0, True)]
+    assert start["startup"] is True and bool((start["rgb"] == 1.0).all())  # every start-up patch inside the centre
+    later = patches[(1, False)]
+    assert later["startup"] is False and bool((later["rgb"] == 0.0).any())
+    big = PatchBatches(views, patch_size=32, n_patches=8, n_batches=1, precrop_frac=0.25)  # larger than the crop
+    assert big._span(h, 0.25) == (4, 5) and big._span(w, 0.25) == (14, 15)
+
+
+def test_a_start_up_batch_trains_with_the_start_up_loss():
+    from nerf_lab.losses import HuberLoss, MSELoss
+
+    system_loss, startup_loss = HuberLoss(0.1), MSELoss()
+    from nerf_lab.system import NeRFSystem
+
+    system = NeRFSystem.__new__(NeRFSystem)
+    torch.nn.Module.__init__(system)
+    system.loss, system.startup_loss = system_loss, startup_loss
+    assert system.loss_for({"startup": True}) is startup_loss
+    assert system.loss_for({"startup": False}) is system_loss and system.loss_for({}) is system_loss
+    system.startup_loss = None
+    assert system.loss_for({"startup": True}) is system_loss

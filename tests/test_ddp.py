@@ -196,7 +196,8 @@ def test_the_rank_shares_of_a_steps_batch_are_disjoint_and_make_the_one_process_
     one = RayBatchSampler(400, 32, precrop=precrop, precrop_steps=2, step_source=lambda: 5)
     ranks = [RayBatchSampler(400, 32, precrop=precrop, precrop_steps=2, step_source=lambda: 5, rank=r,
                              world_size=world_size) for r in range(world_size)]
-    for step, (whole, *shares) in enumerate(zip(one, *ranks)):
+    rows = lambda sampler: (batch for batch, _ in sampler)  # noqa: E731 - items are (rows, start-up?)
+    for step, (whole, *shares) in enumerate(zip(rows(one), *map(rows, ranks))):
         assert all(len(share) == 32 // world_size for share in shares)
         assert [i for share in shares for i in share] == whole  # in rank order: the one-process batch
         if step >= 2:  # past the precrop (passes of a permutation): no ray in two ranks' shares

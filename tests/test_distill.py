@@ -202,12 +202,15 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
                     "data.test_views=1", "data.val_views=1", "system.lpips_nets=[]", "system.turntable_frames=0",
                     f"hydra.sweep.dir={sweep}"], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
-    jobs = ["teacher_N", "teacher_10N", "student_N", "student_10N", "distilled_N", "distilled_10N", "distilled_10N_no_novel",
-            "student_time_N", "student_time_10N"]
+    jobs = ["teacher_N", "teacher_10N", "teacher_hashgrid_10N", "student_N", "student_10N", "distilled_N", "distilled_10N",
+            "distilled_10N_no_novel", "distilled_hashgrid_10N", "student_time_N", "student_time_10N",
+            "student_time_hashgrid_10N"]
     metrics = {job: json.loads((sweep / f"{job}_s0" / "metrics.json").read_text()) for job in jobs}
     assert {job: m["status"] for job, m in metrics.items()} == dict.fromkeys(jobs, "ok")
     assert metrics["teacher_10N"]["cost"]["steps"] == 8 and metrics["student_N"]["cost"]["steps"] == 4
     assert metrics["teacher_N"]["config"]["system"]["fine_field"]["width"] == 256
+    assert metrics["teacher_hashgrid_10N"]["config"]["system"]["coarse_field"]["_target_"] == "nerf_lab.fields.HashGridField"
+    assert metrics["distilled_hashgrid_10N"]["distill"]["teacher_model"]["field"] == "HashGridField"
     assert metrics["student_N"]["config"]["system"]["fine_field"]["width"] == 128
     assert metrics["distilled_10N_no_novel"]["distill"]["target_rays"] < metrics["distilled_10N"]["distill"]["target_rays"]
     from nerf_lab.report import build_table, collect_runs
@@ -215,7 +218,7 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
     table = build_table("distillation", collect_runs([sweep]))
     assert table.settings == jobs and not table.failed
     assert table.cell("cost.teacher_render_s", "distilled_N").values == [metrics["distilled_N"]["cost"]["teacher_render_s"]]
-    for t in ("N", "10N"):
+    for t in ("N", "10N", "hashgrid_10N"):
         assert Path(metrics[f"distilled_{t}"]["distill"]["teacher"]) == sweep / f"teacher_{t}_s0"
         seconds = max(1, round(metrics[f"distilled_{t}"]["cost"]["train_wall_s"]))
         h, m, s = (int(x) for x in metrics[f"student_time_{t}"]["config"]["trainer"]["max_time"].split(":")[1:])

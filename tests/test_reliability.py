@@ -131,16 +131,16 @@ def test_the_batch_of_a_step_depends_on_the_seed_and_the_step_only(monkeypatch):
     monkeypatch.setenv("PL_GLOBAL_SEED", "7")
     index = torch.arange(10)
     whole = RayBatchSampler(80, 8, precrop=index, precrop_steps=3)
-    first_pass = [b for _, b in zip(range(10), iter(whole))]
-    second_pass = [b for _, b in zip(range(10), iter(whole))]  # a new epoch goes on from step 10
+    first_pass = [b for _, (b, _) in zip(range(10), iter(whole))]
+    second_pass = [b for _, (b, _) in zip(range(10), iter(whole))]  # a new epoch goes on from step 10
     torch.manual_seed(123)  # the global generator does not matter
     resumed = RayBatchSampler(80, 8, precrop=index, precrop_steps=3, step_source=lambda: 4)
-    assert list(resumed) == (first_pass + second_pass)[4:14]
+    assert [b for b, _ in resumed] == (first_pass + second_pass)[4:14]
     steps = first_pass + second_pass
     assert all(set(b) <= set(range(10)) for b in steps[:3]) and steps[3] != steps[13]  # precrop, then passes
     assert sorted(i for b in steps[3:13] for i in b) == list(range(80))  # a pass covers every ray once
     monkeypatch.setenv("PL_GLOBAL_SEED", "8")
-    assert [b for _, b in zip(range(10), iter(RayBatchSampler(80, 8, precrop=index, precrop_steps=3)))] != first_pass
+    assert [b for _, (b, _) in zip(range(10), iter(RayBatchSampler(80, 8, precrop=index, precrop_steps=3)))] != first_pass
 
 
 def run_cli(args: list[str], cache: Path, **kwargs) -> subprocess.Popen:

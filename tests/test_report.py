@@ -123,7 +123,7 @@ def test_one_experiment_on_two_scenes_makes_two_tables_and_the_machine_is_named(
     assert "## loss_zoo (mic at 100 px)" in (tmp_path / "report" / "index.md").read_text()
 
 
-def test_a_seed_conclusion_holds_fails_or_is_within_the_seed_spread():
+def test_a_seed_conclusion_holds_fails_or_is_not_distinguishable_by_its_interval():
     from nerf_lab.report.tables import Cell, Table, beats
 
     def table(b: list[float], c: list[float]) -> Table:
@@ -131,12 +131,74 @@ def test_a_seed_conclusion_holds_fails_or_is_within_the_seed_spread():
         return Table("settings_abc", ["A", "B", "C"], {}, [("PSNR (dB)", "quality.test.psnr", ".2f", True, cells)],
                      {"A": 1, "B": len(b), "C": len(c)})
 
-    assert beats("B", "C")(table([30.0, 30.2], [25.0, 25.3])).startswith("held (30.1 against C's 25.1")
-    assert beats("B", "C")(table([25.0, 25.2], [30.0, 30.3])).startswith("did not hold")
-    assert beats("B", "C")(table([30.0, 31.0], [30.2, 30.9])).startswith("within noise")
-    assert "one seed each" in beats("B", "C")(table([30.0], [25.0]))
-    assert beats("B", None)(table([30.0], [25.0])).startswith("did not hold (30 against A's 35")  # None: the best other
+    held = beats("B", "C")(table([30.0, 30.2, 30.1], [25.0, 25.3, 25.1]))
+    assert held.startswith("held (30.1 against C's 25.1; difference +4.97, 95% interval [+4.")
+    assert "(Welch, 3 seeds each)" in held
+    assert beats("B", "C")(table([25.0, 25.2, 25.1], [30.0, 30.3, 30.1])).startswith("did not hold")
+    # a mean 0.3 dB ahead whose seeds spread over 1 dB: the interval holds 0
+    assert beats("B", "C")(table([30.0, 31.0, 30.5], [30.2, 30.9, 29.5])).startswith("not distinguishable at 3 seeds")
+    one = beats("B", "C")(table([30.0], [25.0]))
+    assert one.startswith("not distinguishable at 1 seed (") and "no interval with one seed" in one
+    assert beats("B", None)(table([30.0], [25.0])).startswith("not distinguishable at 1 seed (30 against A's 35")
     assert beats("B", "D")(table([30.0], [25.0])) == "not run here"
+    # lower is better (LPIPS): B's smaller values beat C's
+    cells = {"B": Cell([0.10, 0.11, 0.12]), "C": Cell([0.30, 0.31, 0.29])}
+    lpips = Table("contrast", ["B", "C"], {}, [("LPIPS alex", "quality.test.lpips_alex", ".3f", False, cells)],
+                  {"B": 3, "C": 3})
+    assert beats("B", "C", "quality.test.lpips_alex", higher=False)(lpips).startswith("held (0.11 against C's 0.3; difference -0.19")
+
+
+def test_welch_interval_matches_the_textbook_and_scipy():
+    from scipy import stats
+
+    from nerf_lab.report.stats import welch_interval
+
+    d = welch_interval([1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
+    # se = sqrt(1/3 + 1/3), Welch-Satterthwaite dof = 4, t(4, 0.975) = 2.776445
+    half = 2.776445 * (2 / 3) ** 0.5
+    assert d.diff == -3.0 and d.low == pytest.approx(-3 - half, abs=1e-5) and d.high == pytest.approx(-3 + half, abs=1e-5)
+    assert d.verdict() == "did not hold"
+    a, b = [28.1, 28.4, 27.9, 28.3], [27.6, 28.2, 27.1]
+    ci = stats.ttest_ind(a, b, equal_var=False).confidence_interval(0.95)
+    got = welch_interval(a, b)
+    assert (got.low, got.high) == pytest.approx((ci.low, ci.high), rel=1e-9)
+    assert welch_interval([1.0], [0.0]).low is None and welch_interval([1.0], [0.0]).verdict() == "not distinguishable at 1 seed"
+    assert welch_interval([2.0, 2.0], [1.0, 1.0]).verdict() == "held"  # no spread at all: the difference is exact
+    with pytest.raises(ValueError):
+        welch_interval([], [1.0])
+
+
+def test_the_95_percent_interval_covers_the_true_difference_95_percent_of_the_time():
+    import numpy as np
+
+    from nerf_lab.report.stats import welch_interval
+
+    rng = np.random.default_rng(0)
+    trials, covered, decided_wrong = 4000, 0, 0
+    for _ in range(trials):
+        a, b = rng.normal(1.0, 0.5, 3), rng.normal(0.0, 1.5, 3)  # true difference 1, unequal spreads
+        d = welch_interval(a.tolist(), b.tolist())
+        covered += d.low <= 1.0 <= d.high
+        decided_wrong += d.verdict() == "did not hold"
+    assert 0.93 <= covered / trials <= 0.975
+    assert decided_wrong / trials < 0.01  # "did not hold" for a true +1 is the rare far tail
+
+
+def test_the_table_gives_each_setting_its_interval_to_the_best_and_a_best_line():
+    from nerf_lab.report.tables import Cell, Table, best_lines, csv_text, markdown
+
+    cells = {"mse": Cell([28.0, 28.1, 27.9]), "huber": Cell([28.6, 28.5, 28.7]), "ssim": Cell([27.0])}
+    table = Table("loss_zoo", ["mse", "huber", "ssim"], {}, [("PSNR (dB)", "quality.test.psnr", ".2f", True, cells)],
+                  {"mse": 3, "huber": 3, "ssim": 1})
+    text = markdown(table)
+    row = next(line for line in text.splitlines() if line.startswith("| PSNR − best (95% interval)"))
+    assert row.split(" | ")[1:] == ["-0.60 [-0.83, -0.37]", "best", "-1.60 (no interval: one seed) |"]
+    assert best_lines(table) == ["- PSNR (dB): **huber** best, ahead of mse (28.6 against 28; difference +0.6, "
+                                 "95% interval [+0.373, +0.827] (Welch, 3 seeds each))"]
+    assert "PSNR − best 95% interval low, high" in csv_text(table)
+    close = Table("loss_zoo", ["mse", "huber"], {}, [("PSNR (dB)", "quality.test.psnr", ".2f", True,
+                  {"mse": Cell([28.0, 28.9, 27.5]), "huber": Cell([28.2, 27.6, 28.8])})], {"mse": 3, "huber": 3})
+    assert "best by mean, not distinguishable from" in best_lines(close)[0]
 
 
 def test_settings_are_named_by_what_tells_them_apart():
@@ -201,3 +263,31 @@ def test_a_collapsed_run_is_marked_with_its_restarts(tmp_path):
     assert "collapsed seeds and restarts,1,2,0,1" in csv_text(table)
     calm = build_table("loss_zoo", [run("mse", 0, False, 0)])
     assert "collapsed" not in markdown(calm)  # no row where no run collapsed or restarted
+
+
+def test_an_archived_sweep_reports_the_same_tables_without_its_checkpoints(sweeps, tmp_path):
+    from nerf_lab.report import build_table, by_experiment, collect_runs, markdown
+    from nerf_lab.report.archive import archive
+
+    kept = tmp_path / "kept"
+    written = archive([sweeps["zoo"]], kept)
+    assert len(written) == 4 and all(p.parent == kept / sweeps["zoo"].name for p in written)
+    assert not list(kept.rglob("*.ckpt")) and (kept / sweeps["zoo"].name / "multirun.yaml").is_file()
+    assert all((p / "metrics.json").is_file() and (p / ".hydra" / "overrides.yaml").is_file() for p in written)
+
+    def tables(path):
+        return {title: markdown(build_table(experiment, group))
+                for title, (experiment, group) in by_experiment(collect_runs([path])).items()}
+
+    assert tables(kept / sweeps["zoo"].name) == tables(sweeps["zoo"])
+
+
+def test_a_table_whose_settings_differ_in_several_things_says_so_under_it(sweeps, tmp_path):
+    from nerf_lab.report import write_report
+
+    write_report([sweeps["zoo"]], tmp_path / "report")
+    text = (tmp_path / "report" / "loss_zoo.md").read_text()
+    assert "SSIM trains on patches" in text and "Every loss has the same start-up" in text
+    index = (tmp_path / "report" / "index.md").read_text()
+    assert "Verdicts (Welch's 95% interval of the difference of seed means):" in index
+    assert "PSNR − best (95% interval)" in text

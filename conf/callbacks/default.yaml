@@ -18,7 +18,7 @@ lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: step
 # Watches fixed foreground training rays for the empty-scene collapse (README: Start-up); on a collapse it
-# warns, records it in metrics.json and, with restart, starts again from a fresh init with the next seed.
+# warns, records it in metrics.json and, with restart, starts again from a fresh init with the next remedy.
 collapse_guard:
   _target_: nerf_lab.callbacks.CollapseGuard
   check_every: 50          # steps between checks (each renders probe_rays rays, no gradient)
@@ -30,3 +30,7 @@ collapse_guard:
   min_improvement_db: 0.5  # ... and fg PSNR rose less than this over those checks
   restart: true
   max_restarts: 2
+  # what each restart changes, in order, on top of the ones before (nerf_lab/remedies.py); a remedy already in
+  # place is passed over: mse_startup (the start-up's loss MSE), longer_startup (twice the start-up),
+  # lower_lr (half the lr), next_seed
+  remedies: [mse_startup, longer_startup, lower_lr, next_seed]

@@ -11,8 +11,11 @@ batch_size: 1024
 batch_mode: rays
 patch_size: 32
 n_patches: 1
-# NeRF's precrop: the first precrop_steps ray batches come from the central precrop_frac of each view
-precrop_steps: 500
+# The start-up (README: Start-up): its ray batches (and patches) come from the central precrop_frac of each
+# view, NeRF's precrop, and its loss is system.startup_loss. auto: a fifth of trainer.max_steps, at most 500
+# steps, and with trainer.max_time at most a fifth of that budget (nerf_lab.run.startup_length)
+precrop_steps: auto
 precrop_frac: 0.5
+precrop_seconds: auto
 val_views: null
 test_views: null

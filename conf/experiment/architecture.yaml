@@ -1,12 +1,19 @@
 # @package _global_
 # The seed report's Tables 2-3 without distillation: the 2x128 student (model=small) against the paper's 8x256
-# field, each for N and 10N steps (the distillation grid's jobs; at scale=cpu N = 500 and the 8x256 field takes
-# 32+32 samples and 256-ray batches).   python train.py -m experiment=architecture [seeds=3] [scale=paper]
+# field, each for N and 10N steps (the distillation grid's jobs).   python train.py -m experiment=architecture
+# [seeds=3] [scale=paper]. One factor per comparison: both fields train with the same batch, samples per ray,
+# learning rate and schedule and start-up (grid.arch_*: at scale=cpu N = 500, 256-ray batches, 32+32 samples,
+# the paper's lr 5e-4); the jobs' configs differ only in the field and the step count (tests/test_experiments.py).
 defaults:
   - /scale: cpu
   - /distill_grid: student_N
+model:
+  n_coarse: ${grid.arch_n_coarse}
+  n_fine: ${grid.arch_n_fine}
+  micro_batch: ${grid.arch_micro_batch}
+  lr: ${grid.arch_lr}
 data:
-  precrop_steps: 100   # as in experiment=distillation: N-step runs should see whole views
+  batch_size: ${grid.arch_batch}
 hydra:
   sweep:
     dir: multiruns/architecture/${now:%Y-%m-%d_%H-%M-%S_%f}

@@ -1,7 +1,10 @@
 # @package _global_
-# Settings compared at equal wall-clock time, not equal steps: each trains for grid.budget (5 minutes at
-# scale=cpu) with its lr decay following the clock (scheduler.time_budget), so a run the clock stops has
-# decayed to its final lr all the same.   python train.py -m experiment=budget [seeds=3] [scale=paper]
+# Settings compared at equal wall-clock time, not equal steps, at several budgets (grid.budgets: 1, 2, 5 and 10
+# minutes at scale=cpu), so that the report's PSNR-against-time plot has a curve per setting and its Pareto
+# frontier. Each run trains for grid.budget with its lr decay following the clock (scheduler.time_budget), so
+# a run the clock stops has decayed to its final lr all the same; its start-up is a fifth of the budget at
+# most (data.precrop_steps=auto).   python train.py -m experiment=budget [seeds=3] [scale=paper]
+#   [grid.budgets=00:00:05:00] [budget_setting=fast,hashgrid]
 defaults:
   - /scale: cpu
   - /budget_setting: fast
@@ -13,8 +16,9 @@ scheduler:
 hydra:
   sweep:
     dir: multiruns/budget/${now:%Y-%m-%d_%H-%M-%S_%f}
-    subdir: ${hydra.runtime.choices.budget_setting}_s${seed}
+    subdir: ${hydra.runtime.choices.budget_setting}_${nerf_lab.seconds_label:${grid.budget}}_s${seed}
   sweeper:
     params:
       seed: ${nerf_lab.seed_list:${seeds}}
-      budget_setting: fast,small,paper_cpu
+      budget_setting: fast,small,paper_cpu,fast_occupancy,hashgrid
+      grid.budget: ${grid.budgets}

@@ -4,6 +4,7 @@ images for validation and test."""
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -68,7 +69,13 @@ class RayBatches(Dataset):
     def __len__(self) -> int:
         return self.rgb.shape[0]
 
-    def __getitem__(self, index: list[int]) -> dict[str, Tensor]:
+    def __getitem__(self, index: list[int] | tuple[list[int], bool]) -> dict[str, Tensor]:
+        startup = False
+        if isinstance(index, tuple):  # (rows, whether they are a start-up batch): RayBatchSampler's items
+            index, startup = index
+        return {**self._rays(index), "startup": bool(startup)}
+
+    def _rays(self, index: list[int]) -> dict[str, Tensor]:
         idx = torch.as_tensor(index, dtype=torch.int64)
         if self.novel is None:
             origins, directions = flat_pixel_rays(self.views, idx)
@@ -98,11 +105,13 @@ class PatchBatches(Dataset):
 
     def __init__(self, views: ViewSet, patch_size: int, n_patches: int, n_batches: int,
                  extras: dict[str, Tensor] | None = None, novel: dict[str, Tensor] | None = None,
-                 novel_fraction: float = 0.0) -> None:
+                 novel_fraction: float = 0.0, precrop_frac: float = 1.0) -> None:
         n, height, width, _ = views.images.shape
         if patch_size > min(height, width):
             raise ValueError(f"patch_size {patch_size} exceeds the image size {height}x{width}")
         self.views, self.rgb = views, views.images
+        # a start-up batch's patches lie inside the central precrop_frac of their views (as far as they fit)
+        self.precrop_frac = float(precrop_frac)
         self.patch_size, self.n_patches, self.n_batches = patch_size, n_patches, n_batches
         self.extras = dict(extras or {})
         self.novel = novel if novel is not None and novel_fraction > 0 else None
@@ -111,15 +120,27 @@ class PatchBatches(Dataset):
     def __len__(self) -> int:
         return self.n_batches
 
-    def _pixels(self, n_views: int, height: int, width: int, count: int) -> tuple[Tensor, Tensor, Tensor]:
-        """``count`` random patches: their pixels' (view, row, col) indices, each (count, P, P) int64."""
+    def _pixels(self, n_views: int, height: int, width: int, count: int,
+                frac: float = 1.0) -> tuple[Tensor, Tensor, Tensor]:
+        """``count`` random patches: their pixels' (view, row, col) indices, each (count, P, P) int64. With
+        ``frac`` < 1 the patches lie inside the central ``frac`` × ``frac`` of the views (or, where a patch is
+        larger than that, are centred on it)."""
         view = torch.randint(n_views, (count,))
-        top = torch.randint(height - self.patch_size + 1, (count,))
-        left = torch.randint(width - self.patch_size + 1, (count,))
+        top = torch.randint(*self._span(height, frac), (count,))
+        left = torch.randint(*self._span(width, frac), (count,))
         offs = torch.arange(self.patch_size)
         rows = (top[:, None] + offs)[:, :, None].expand(-1, -1, self.patch_size)
         cols = (left[:, None] + offs)[:, None, :].expand(-1, self.patch_size, -1)
         return view[:, None, None].expand_as(rows), rows, cols
+
+    def _span(self, size: int, frac: float) -> tuple[int, int]:
+        """[low, high) of a patch's first row (or column) in an image ``size`` long: anywhere, or inside
+        the central ``frac`` of it."""
+        if frac >= 1.0:
+            return 0, size - self.patch_size + 1
+        crop = max(self.patch_size, round(size * frac))
+        low = (size - crop) // 2
+        return low, low + crop - self.patch_size + 1
 
     @staticmethod
     def _cut(images: dict[str, Tensor], pixels: tuple[Tensor, Tensor, Tensor]) -> dict[str, Tensor]:
@@ -127,17 +148,21 @@ class PatchBatches(Dataset):
         v, rows, cols = pixels
         return {k: x[v, rows, cols].reshape(v.numel(), *x.shape[3:]) for k, x in images.items()}
 
-    def __getitem__(self, k: int) -> dict[str, Tensor]:
+    def __getitem__(self, k: int | tuple[int, bool]) -> dict[str, Tensor]:
+        startup = False
+        if isinstance(k, tuple):  # (step, whether it is a start-up batch): StepSampler's items
+            k, startup = k
         n_novel = 0
         if self.novel is not None:
             n_novel = int((torch.rand(self.n_patches) < self.novel_fraction).sum())
         views = self.views
-        pixels = self._pixels(self.rgb.shape[0], views.height, views.width, self.n_patches - n_novel)
+        pixels = self._pixels(self.rgb.shape[0], views.height, views.width, self.n_patches - n_novel,
+                              self.precrop_frac if startup else 1.0)
         train = self._cut({"rgb": self.rgb, **self.extras}, pixels)
         v, rows, cols = (p.reshape(-1) for p in pixels)
         origins, directions = pixel_rays(views.poses, v, rows, cols, views.height, views.width, views.focal)
         train = {"origins": origins, "directions": directions, **train}
-        batch = {**train, "patch_size": self.patch_size}
+        batch = {**train, "patch_size": self.patch_size, "startup": bool(startup)}
         if self.novel is None:
             return batch
         keys = ("origins", "directions", *self.extras)
@@ -181,10 +206,59 @@ def central_ray_indices(n_views: int, height: int, width: int, frac: float) -> T
     return (torch.arange(n_views)[:, None] * (height * width) + rows.reshape(1, -1)).reshape(-1)
 
 
+class StartupPhase:
+    """The start-up of a run: its first ``steps`` steps, ended sooner where ``seconds`` of wall clock have
+    passed since its first batch was drawn (a time-budgeted run's share of its budget). Its batches are NeRF's
+    precrop (the central part of each view) and its loss is ``system.startup_loss``.
+
+    Which steps it covers is decided once, as the steps are drawn: the first step drawn after the clock has
+    run out ends it (``end``), and it stays ended. Without ``seconds`` it is the first ``steps`` steps, a
+    function of the step alone."""
+
+    def __init__(self, steps: int, seconds: float | None = None, clock: Callable[[], float] = time.monotonic) -> None:
+        self.steps, self.seconds, self.clock = int(steps), seconds, clock
+        self.end: int | None = 0 if self.steps <= 0 else (self.steps if seconds is None else None)
+        self._start: float | None = None
+
+    def active(self, step: int) -> bool:
+        """Whether step ``step`` (counted from 0) is a start-up step."""
+        if self.end is None:
+            now = self.clock()
+            self._start = now if self._start is None else self._start
+            if step >= self.steps or now - self._start >= self.seconds:
+                self.end = min(step, self.steps)
+        return step < self.end if self.end is not None else True
+
+    @property
+    def end_step(self) -> int:
+        """The first step after the start-up (``steps`` while it is still on)."""
+        return self.steps if self.end is None else self.end
+
+
+class StepSampler(torch.utils.data.Sampler):
+    """``(step, start-up?)`` for each of ``n_batches`` steps of an epoch, counted from the step the trainer
+    has reached (``step_source``): what :class:`PatchBatches` draws each batch from."""
+
+    def __init__(self, n_batches: int, startup: StartupPhase | None = None,
+                 step_source: Callable[[], int] | None = None) -> None:
+        self.n_batches, self.startup, self.step_source, self.step = n_batches, startup, step_source, 0
+
+    def __len__(self) -> int:
+        return self.n_batches
+
+    def __iter__(self):
+        if self.step_source is not None:
+            self.step = int(self.step_source())
+        for _ in range(self.n_batches):
+            step, self.step = self.step, self.step + 1
+            yield step, self.startup is not None and self.startup.active(step)
+
+
 class RayBatchSampler(torch.utils.data.Sampler):
-    """Index lists of ``batch_size`` rays per step: a permutation of all rays per pass over them, except
-    that the first ``precrop_steps`` steps draw from ``precrop`` indices only (with replacement), as NeRF's
-    ``precrop_iters``.
+    """Index lists of ``batch_size`` rays per step, each with whether it is a start-up batch: a permutation
+    of all rays per pass over them, except that the start-up's steps (the first ``precrop_steps``, or fewer
+    where ``precrop_seconds`` of wall clock pass first: :class:`StartupPhase`) draw from ``precrop`` indices
+    only (with replacement), as NeRF's ``precrop_iters``. Items are ``(indices, start-up?)``.
 
     The batch of step ``s`` is a function of (run seed, ``s``) alone: each ``iter`` starts at the step
     ``step_source()`` says has been reached (the trainer's batches so far; ``start_step`` without one), so a
@@ -197,12 +271,13 @@ class RayBatchSampler(torch.utils.data.Sampler):
 
     def __init__(self, n_rays: int, batch_size: int, precrop: Tensor | None = None, precrop_steps: int = 0,
                  start_step: int = 0, step_source: Callable[[], int] | None = None, rank: int = 0,
-                 world_size: int = 1) -> None:
+                 world_size: int = 1, precrop_seconds: float | None = None) -> None:
         check_batch_split(batch_size, world_size)
         if not 0 <= rank < world_size:
             raise ValueError(f"rank {rank} is not one of the {world_size} processes")
         self.n_rays, self.batch_size = n_rays, batch_size
         self.precrop, self.precrop_steps, self.step = precrop, precrop_steps, start_step
+        self.startup = StartupPhase(precrop_steps if precrop is not None else 0, precrop_seconds)
         self.step_source = step_source
         self.rank, self.world_size = rank, world_size
         self._order: tuple[int, int, Tensor] | None = None  # (seed, pass, permutation)
@@ -219,10 +294,10 @@ class RayBatchSampler(torch.utils.data.Sampler):
 
     def batch(self, seed: int, step: int) -> list[int]:
         """The ray indices of step ``step``."""
-        if self.precrop is not None and step < self.precrop_steps:
+        if self.startup.active(step):
             gen = torch.Generator().manual_seed(derived_seed(seed, PRECROP_RAYS, step))
             return self.precrop[torch.randint(self.precrop.numel(), (self.batch_size,), generator=gen)].tolist()
-        pass_index, b = divmod(step - (self.precrop_steps if self.precrop is not None else 0), len(self))
+        pass_index, b = divmod(step - self.startup.end_step, len(self))
         return self.order(seed, pass_index)[b * self.batch_size:(b + 1) * self.batch_size].tolist()
 
     def __iter__(self):
@@ -231,7 +306,8 @@ class RayBatchSampler(torch.utils.data.Sampler):
         seed = run_seed()
         for _ in range(len(self)):
             step, self.step = self.step, self.step + 1  # counted when handed out: an abandoned iter resumes after it
-            yield rank_share(self.batch(seed, step), self.rank, self.world_size)
+            rows = self.batch(seed, step)
+            yield rank_share(rows, self.rank, self.world_size), self.startup.active(step)
 
 
 def check_batch_split(batch_size: int, world_size: int) -> None:
@@ -288,10 +364,14 @@ class NeRFDataModule(pl.LightningDataModule):
         batch_mode: ``rays`` (shuffled over all pixels of all training views) or ``patches``
             (``n_patches`` patches of ``patch_size``² pixels; ``batch_size`` is then ignored).
         resolution: working image width in pixels (aspect kept); None keeps the files' size.
-        precrop_steps, precrop_frac: for the first ``precrop_steps`` steps, ray batches come from the
-            central ``precrop_frac`` of each training view (NeRF's ``precrop_iters``/``precrop_frac``): on a
-            scene that is mostly background the object then fills more of each batch, which keeps early
-            training out of the empty-scene collapse (README: Start-up). 0 turns it off.
+        precrop_steps, precrop_frac: for the first ``precrop_steps`` steps (the start-up), ray batches (and
+            patches) come from the central ``precrop_frac`` of each training view (NeRF's
+            ``precrop_iters``/``precrop_frac``): on a scene that is mostly background the object then fills
+            more of each batch, which keeps early training out of the empty-scene collapse (README: Start-up).
+            0 turns it off. ``auto`` in the config is resolved before this is built
+            (:func:`nerf_lab.run.startup_length`).
+        precrop_seconds: the start-up also ends once this much wall clock has passed (a time-budgeted run's
+            share of its budget); None: steps alone.
     """
 
     def __init__(
@@ -311,6 +391,7 @@ class NeRFDataModule(pl.LightningDataModule):
         test_views: int | None = None,
         precrop_steps: int = 0,
         precrop_frac: float = 0.5,
+        precrop_seconds: float | None = None,
         preprocess=None,
     ) -> None:
         super().__init__()
@@ -324,11 +405,15 @@ class NeRFDataModule(pl.LightningDataModule):
         self.batch_size, self.batch_mode = batch_size, batch_mode
         self.patch_size, self.n_patches = patch_size, n_patches
         self.val_views, self.test_views = val_views, test_views
-        if precrop_steps < 0 or not 0 < precrop_frac <= 1:
+        if not isinstance(precrop_steps, int) or precrop_steps < 0 or not 0 < precrop_frac <= 1 or \
+                (precrop_seconds is not None and not precrop_seconds > 0):
             from nerf_lab.errors import UserInputError
 
-            raise UserInputError(f"need data.precrop_steps >= 0 and 0 < data.precrop_frac <= 1, got {precrop_steps}, {precrop_frac}")
+            raise UserInputError(f"need data.precrop_steps >= 0 (or auto), 0 < data.precrop_frac <= 1 and "
+                                 f"data.precrop_seconds > 0 or null, got {precrop_steps}, {precrop_frac}, {precrop_seconds}")
         self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
+        self.precrop_seconds = None if precrop_seconds is None else float(precrop_seconds)
+        self.startup: StartupPhase | None = None  # the training loader's (which steps were the start-up's)
         self.splits: dict[str, ViewSet] = {}
         self.fingerprint: dict | None = None
         # a preprocessing transform (nerf_lab.data.contrast): training images go through it; val/test keep
@@ -434,8 +519,12 @@ class NeRFDataModule(pl.LightningDataModule):
             n_rays = images.shape[0] * images.shape[1] * images.shape[2]
             per_batch = self.n_patches * self.patch_size**2
             dataset = PatchBatches(views, self.patch_size, self.n_patches, max(1, n_rays // per_batch),
-                                   self.teacher_targets, self.novel_views, self.novel_fraction)
-            return DataLoader(dataset, batch_size=None, shuffle=False, collate_fn=_unbatched)
+                                   self.teacher_targets, self.novel_views, self.novel_fraction, self.precrop_frac)
+            trainer = getattr(self, "trainer", None)
+            self.startup = StartupPhase(self.precrop_steps, self.precrop_seconds)
+            sampler = StepSampler(len(dataset), self.startup,
+                                  (lambda: batches_trained(trainer)) if trainer is not None else None)
+            return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
         dataset = RayBatches(views, self.teacher_targets, self.novel_views, self.novel_fraction)
         n, height, width, _ = images.shape
         precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
@@ -444,7 +533,8 @@ class NeRFDataModule(pl.LightningDataModule):
         self.check_world_size(world_size)
         sampler = RayBatchSampler(len(dataset), self.batch_size, precrop, self.precrop_steps,
                                   step_source=(lambda: batches_trained(trainer)) if trainer is not None else None,
-                                  rank=rank, world_size=world_size)
+                                  rank=rank, world_size=world_size, precrop_seconds=self.precrop_seconds)
+        self.startup = sampler.startup
         return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
 
     def _rank_and_world(self) -> tuple[int, int]:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 from nerf_lab.report.collect import Run, by_experiment, collect_runs, run_dirs
 from nerf_lab.report.curves import Curve, read_curve
-from nerf_lab.report.tables import build_table, conclusions, csv_text, markdown
+from nerf_lab.report.tables import build_table, conclusions, csv_text, markdown, table_note
 
 __all__ = ["Curve", "Run", "build_table", "by_experiment", "collect_runs", "command_of", "commands_of", "main", "read_curve", "run_dirs", "write_report"]
 
@@ -76,13 +76,15 @@ def write_report(paths: list[Path], out: Path) -> Path:
     for title, (experiment, group) in by_experiment(runs).items():
         table = build_table(experiment, group)
         text, machine = markdown(table), machines_line(group)
+        if table_note(table):
+            text += f"\n{table_note(table)}\n"
         lines = conclusions(table)
         stem = file_stem(title)
         write_text_atomically(out / f"{stem}.md", f"## {title}\n\n{text}\n{machine}\n\n" + "\n".join(lines) + "\n")
         write_text_atomically(out / f"{stem}.csv", csv_text(table))
         sections += [f"## {title}", "", "```bash", *commands_of(group), "```", "", text, machine, ""]
         if lines:
-            sections += ["Against the seed report:", "", *lines, ""]
+            sections += ["Verdicts (Welch's 95% interval of the difference of seed means):", "", *lines, ""]
         sections += [f"([{stem}.csv]({stem}.csv))", ""]
     tables = {title: group for title, (_, group) in by_experiment(runs).items()}
     pictures = [("Accuracy against its cost in time", plots.psnr_against(
@@ -112,7 +114,8 @@ def main(argv: list[str] | None = None) -> int:
         if args.table:
             for title, (experiment, group) in by_experiment(collect_runs(args.runs)).items():
                 table = build_table(experiment, group)
-                print(f"## {title}\n\n{markdown(table)}\n{machines_line(group)}\n")
+                note = f"\n{table_note(table)}\n" if table_note(table) else ""
+                print(f"## {title}\n\n{markdown(table)}{note}\n{machines_line(group)}\n")
                 print("\n".join(conclusions(table)))
             return 0
         index = write_report(args.runs, args.out)

@@ -46,6 +46,20 @@ def _colours(runs: list[Run]) -> dict[str, tuple]:
     return {s: cmap(i % 10) for i, s in enumerate(settings)}
 
 
+def budget_family(setting: str) -> tuple[str, str | None]:
+    """A setting of a sweep over wall-clock budgets split into its family and its budget:
+    ``budget_setting=fast,budget=00:00:01:00`` -> (``budget_setting=fast``, ``00:00:01:00``); (setting, None)
+    where it names no budget. The value alone where one key is left (``fast``)."""
+    from nerf_lab.report.collect import setting_parts
+
+    parts = setting_parts(setting)
+    budget = next((p.split("=", 1)[1] for p in parts if p.split("=", 1)[0].rsplit(".", 1)[-1] == "budget"), None)
+    rest = [p for p in parts if p.split("=", 1)[0].rsplit(".", 1)[-1] != "budget"]
+    if budget is None or not rest:
+        return setting, None
+    return (rest[0].split("=", 1)[-1] if len(rest) == 1 else ",".join(rest)), budget
+
+
 def pareto_front(points: list[tuple[float, float]]) -> list[tuple[float, float]]:
     """The points no other beats on both axes (less time, more PSNR), in order of time. points: (time, psnr)."""
     front, best = [], float("-inf")
@@ -61,7 +75,9 @@ def psnr_against(tables: dict[str, list[Run]], key: str, xlabel: str, path: Path
     """Test PSNR against a cost of each run (``key`` of metrics.json, times ``scale``), one panel per table
     (its runs share a scene, so their costs compare); a setting's seeds share a colour and its label sits
     at their mean. With ``frontier`` each panel's Pareto frontier (the runs no other in it is both cheaper
-    and better than) is a dashed line."""
+    and better than) is a dashed line. Where the settings are one family at several wall-clock budgets
+    (``budget_setting=fast,budget=...``: :func:`budget_family`), a family is one colour and one curve through
+    its budgets' seed means."""
     panels = {}
     for title, runs in tables.items():
         points = [(float(r.value(key)) * scale, float(r.value("quality.test.psnr")), r) for r in runs
@@ -72,13 +88,11 @@ def psnr_against(tables: dict[str, list[Run]], key: str, xlabel: str, path: Path
         return None
     plt, fig, axes = _panels(len(panels))
     for ax, (title, points) in zip(axes, panels.items()):
-        colours = _colours([r for _, _, r in points])
-        for setting, colour in colours.items():
-            mine = [(x, y) for x, y, r in points if r.setting == setting]
-            ax.scatter([x for x, _ in mine], [y for _, y in mine], s=26, color=colour)
-            mx, my = sum(x for x, _ in mine) / len(mine), sum(y for _, y in mine) / len(mine)
-            ax.annotate(setting + (f" ×{len(mine)}" if len(mine) > 1 else ""), (mx, my), fontsize=7,
-                        xytext=(4, 3), textcoords="offset points", color=colour)
+        families = {r.setting: budget_family(r.setting) for _, _, r in points}
+        if any(budget is not None for _, budget in families.values()):
+            _budget_curves(ax, points, families)
+        else:
+            _setting_points(ax, points)
         if frontier and len(points) > 1:
             front = pareto_front([(x, y) for x, y, _ in points])
             ax.plot([x for x, _ in front], [y for _, y in front], color="black", linewidth=0.8, linestyle="--",
@@ -91,6 +105,37 @@ def psnr_against(tables: dict[str, list[Run]], key: str, xlabel: str, path: Path
         ax.margins(x=0.15, y=0.1)
         ax.grid(alpha=0.3)
     return _save(plt, fig, path)
+
+
+def _setting_points(ax, points: list[tuple[float, float, Run]]) -> None:
+    """A setting's seeds in one colour, labelled at their mean."""
+    for setting, colour in _colours([r for _, _, r in points]).items():
+        mine = [(x, y) for x, y, r in points if r.setting == setting]
+        ax.scatter([x for x, _ in mine], [y for _, y in mine], s=26, color=colour)
+        mx, my = sum(x for x, _ in mine) / len(mine), sum(y for _, y in mine) / len(mine)
+        ax.annotate(setting + (f" ×{len(mine)}" if len(mine) > 1 else ""), (mx, my), fontsize=7,
+                    xytext=(4, 3), textcoords="offset points", color=colour)
+
+
+def _budget_curves(ax, points: list[tuple[float, float, Run]], families: dict[str, tuple[str, str | None]]) -> None:
+    """A family's runs in one colour, a curve through its budgets' seed means (in order of time), labelled
+    at its last point."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps["tab10"]
+    names = list(dict.fromkeys(family for family, _ in families.values()))
+    for i, family in enumerate(names):
+        colour = cmap(i % 10)
+        mine = [(x, y, families[r.setting][1]) for x, y, r in points if families[r.setting][0] == family]
+        ax.scatter([x for x, _, _ in mine], [y for _, y, _ in mine], s=18, color=colour, alpha=0.6)
+        means = []
+        for budget in dict.fromkeys(b for _, _, b in mine):
+            at = [(x, y) for x, y, b in mine if b == budget]
+            means.append((sum(x for x, _ in at) / len(at), sum(y for _, y in at) / len(at)))
+        means.sort()
+        ax.plot([x for x, _ in means], [y for _, y in means], color=colour, linewidth=1.2, marker="o", markersize=3,
+                label=family)
+    ax.legend(fontsize=6, loc="lower right")
 
 
 def learning_curves(tables: dict[str, list[Run]], path: Path) -> Path | None:

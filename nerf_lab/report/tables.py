@@ -1,6 +1,7 @@
 """Tables laid out as the seed report's: a row per metric, a column per setting, cost rows beneath; mean ±
-standard deviation where a setting ran with several seeds; the seed's published figures beside ours; and a
-line per seed conclusion saying whether its direction held here."""
+standard deviation where a setting ran with several seeds; each setting's PSNR difference from the best with
+its 95% interval; the seed's published figures beside ours; and a line per seed conclusion and per "best
+setting" saying, from Welch's interval of the difference (:mod:`nerf_lab.report.stats`), whether it held."""
 
 from __future__ import annotations
 
@@ -12,6 +13,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from nerf_lab.report.collect import Run
+from nerf_lab.report.stats import Difference, welch_interval
 
 #: (row label, metrics.json key, format, higher is better)
 QUALITY_ROWS = [("PSNR (dB)", "quality.test.psnr", ".2f", True), ("SSIM", "quality.test.ssim", ".3f", True),
@@ -29,6 +31,22 @@ EXTRA_ROWS = {
                  ("clipped, train", "preprocess.clipped_fraction.train", ".4f", False),
                  ("test pixels with inexact inverse", "preprocess.test_pixels_inexact_inverse", ".4f", False)],
     "distillation": [("teacher render (s)", "cost.teacher_render_s", ".0f", False)],
+}
+
+#: Where a table's settings differ in more than the one thing its columns name: a line under the table.
+TABLE_NOTES: dict[str, str] = {
+    "settings_abc": "The seed's settings differ in several things at once: A is the 8x256 field for 16 epochs at "
+                    "1024 rays; B has 4 layers and no skip, C 7 position and 7 direction frequencies, both 8 epochs "
+                    "at 512 rays. A verdict is about the whole setting, not one of its factors.",
+    "loss_zoo": "SSIM trains on patches (data.n_patches patches of data.patch_size^2 pixels) where the other losses "
+                "train on as many random rays: the batch's layout comes with the loss. Every loss has the same "
+                "start-up (MSE on the central crop, data.precrop_steps).",
+    "budget": "Each setting is a whole preset at equal wall-clock time: field, samples per ray, batch and lr differ "
+              "between them (conf/budget_setting/).",
+    "frontier": "Each setting is a whole preset at equal wall-clock time: field, samples per ray, batch and lr differ "
+                "between them (conf/frontier_setting/).",
+    "distillation": "The teachers are whole presets (the 8x256 field with 32+32 samples and 256-ray batches; the hash "
+                    "grid with its occupancy grid); every student is the 2x128 field with model=small's settings.",
 }
 
 #: The seed report's published figures: experiment -> setting -> metric key -> value.
@@ -117,8 +135,11 @@ def markdown(table: Table) -> str:
     if table.collapsed and any(c or r for c, r in table.collapsed.values()):
         lines.append("| collapsed to the empty scene | " + " | ".join(
             collapse_text(table.collapsed[s][0], table.seeds[s], table.collapsed[s][1]) for s in table.settings) + " |")
+    interval = interval_row(table)
     for label, key, spec, _, cells in table.rows:
         lines.append(f"| {label} | " + " | ".join(cells[s].text(spec) for s in table.settings) + " |")
+        if key == "quality.test.psnr" and interval is not None:
+            lines.append(f"| {interval[0]} | " + " | ".join(interval[1][s] for s in table.settings) + " |")
         if any(key in published.get(s, {}) for s in table.settings):
             lines.append(f"| *{label}, seed report* | " + " | ".join(
                 format(published[s][key], spec) if key in published.get(s, {}) else "" for s in table.settings) + " |")
@@ -136,6 +157,17 @@ def csv_text(table: Table) -> str:
     for label, _, _, _, cells in table.rows:
         writer.writerow([label, *[("" if v is None else repr(v)) for s in table.settings
                                   for v in (cells[s].mean, cells[s].std)]])
+    interval = interval_row(table)
+    if interval is not None:  # the interval's two ends, in a setting's mean and std columns
+        label, _ = interval
+        ends = {}
+        for s in table.settings:
+            cells = table.cell("quality.test.psnr", s)
+            best = max((x for x in table.settings if table.cell("quality.test.psnr", x).values),
+                       key=lambda x: table.cell("quality.test.psnr", x).mean)
+            diff = welch_interval(cells.values, table.cell("quality.test.psnr", best).values) if cells.values and s != best else None
+            ends[s] = ("" if diff is None or diff.low is None else repr(diff.low), "" if diff is None or diff.high is None else repr(diff.high))
+        writer.writerow([label.replace("(95% interval)", "95% interval low, high"), *[x for s in table.settings for x in ends[s]]])
     return out.getvalue()
 
 
@@ -148,29 +180,98 @@ class Conclusion:
 
 
 def best_is(setting: str, key: str = "quality.test.psnr", higher: bool = True) -> Callable[[Table], str]:
-    """Held when ``setting`` has the best mean of ``key``; within noise when its gap to the best other is
-    under their combined seed spread; with one seed per setting there is no spread to judge by."""
+    """The claim that ``setting`` has the best ``key``: judged against the best of the others (by mean)."""
     return beats(setting, None, key, higher)
 
 
 def beats(setting: str, other: str | None, key: str = "quality.test.psnr", higher: bool = True) -> Callable[[Table], str]:
-    """Held when ``setting``'s mean of ``key`` is better than ``other``'s (None: than every other setting's);
-    within noise when the gap is under their combined seed spread."""
+    """The claim that ``setting``'s ``key`` is better than ``other``'s (None: than the best other setting's by
+    mean), judged by Welch's 95% interval of the difference of their seed means
+    (:func:`nerf_lab.report.stats.welch_interval`): ``held`` where the interval lies on the claim's side of 0,
+    ``did not hold`` where it lies on the other side, else ``not distinguishable at K seeds`` (also with one
+    seed a setting, where there is no interval)."""
     def verdict(table: Table) -> str:
         cells = {s: table.cell(key, s) for s in table.settings if table.cell(key, s).values}
         if setting not in cells or len(cells) < 2 or (other is not None and other not in cells):
             return "not run here"
         sign = 1 if higher else -1
         rival = other if other is not None else max((s for s in cells if s != setting), key=lambda s: sign * cells[s].mean)
-        gap = sign * (cells[setting].mean - cells[rival].mean)
-        spreads = [c.std for c in (cells[setting], cells[rival]) if c.std is not None]
-        noise = math.sqrt(sum(x * x for x in spreads)) if len(spreads) == 2 else None
+        diff = welch_interval([sign * v for v in cells[setting].values], [sign * v for v in cells[rival].values])
         detail = f"{cells[setting].mean:.3g} against {rival}'s {cells[rival].mean:.3g}"
-        if noise is not None and abs(gap) <= noise:
-            return f"within noise ({detail}, seed spread {noise:.2g})"
-        word = "held" if gap > 0 else "did not hold"
-        return f"{word} ({detail}" + (", one seed each: no noise estimate)" if noise is None else f", seed spread {noise:.2g})")
+        return f"{diff.verdict()} ({detail}; {interval_text(diff, sign)})"
     return verdict
+
+
+def cost_ratio_at_most(setting: str, other: str, limit: float, key: str = "cost.train_wall_s") -> Callable[[Table], str]:
+    """The claim that ``setting``'s mean ``key`` (a cost: time) is at most ``limit`` × ``other``'s."""
+    def verdict(table: Table) -> str:
+        if setting not in table.settings or other not in table.settings:
+            return "not run here"
+        a, b = table.cell(key, setting), table.cell(key, other)
+        if not a.values or not b.values or not b.mean:
+            return "not run here"
+        ratio = a.mean / b.mean
+        word = "held" if ratio <= limit else "did not hold"
+        return f"{word} ({ratio:.2f}x: {a.mean:.0f} s against {other}'s {b.mean:.0f} s, seed means)"
+    return verdict
+
+
+def interval_text(diff: Difference, sign: int = 1) -> str:
+    """``difference +0.57, 95% interval [+0.21, +0.93] (Welch, 3 and 3 seeds)``, in the metric's own
+    direction (``sign`` −1: the difference was taken of negated values, lower-is-better)."""
+    d = sign * diff.diff
+    if not diff.has_interval:
+        return f"difference {d:+.3g}, no interval with one seed"
+    low, high = sorted((sign * diff.low, sign * diff.high))
+    seeds = f"{diff.n_a} seeds each" if diff.n_a == diff.n_b else f"{diff.n_a} and {diff.n_b} seeds"
+    return f"difference {d:+.3g}, {round(100 * diff.level)}% interval [{low:+.3g}, {high:+.3g}] (Welch, {seeds})"
+
+
+def best_lines(table: Table) -> list[str]:
+    """A line per quality metric naming the best setting by mean and whether it is distinguishable from
+    the runner-up (Welch's 95% interval of their difference)."""
+    lines = []
+    for label, key, _, higher, cells in table.rows:
+        if key not in BEST_KEYS or higher is None:
+            continue
+        ran = {s: c for s, c in cells.items() if c.values}
+        if len(ran) < 2:
+            continue
+        sign = 1 if higher else -1
+        order = sorted(ran, key=lambda s: -sign * ran[s].mean)
+        best, runner_up = order[0], order[1]
+        diff = welch_interval([sign * v for v in ran[best].values], [sign * v for v in ran[runner_up].values])
+        word = "best, ahead of" if diff.verdict() == "held" else "best by mean, not distinguishable from"
+        lines.append(f"- {label}: **{best}** {word} {runner_up} ({ran[best].mean:.3g} against "
+                     f"{ran[runner_up].mean:.3g}; {interval_text(diff, sign)})")
+    return lines
+
+
+def interval_row(table: Table, key: str = "quality.test.psnr") -> tuple[str, dict[str, str]] | None:
+    """The row ``Δ <metric> to the best (95% interval)``: each setting's difference from the best setting by
+    mean, with Welch's interval; None where the table has fewer than two settings with values."""
+    row = next(((label, higher, cells) for label, k, _, higher, cells in table.rows if k == key), None)
+    if row is None:
+        return None
+    label, higher, cells = row
+    ran = {s: c for s, c in cells.items() if c.values}
+    if len(ran) < 2:
+        return None
+    sign = 1 if higher else -1
+    best = max(ran, key=lambda s: sign * ran[s].mean)
+    texts = {}
+    for s in table.settings:
+        if s == best:
+            texts[s] = "best"
+        elif s in ran:
+            texts[s] = welch_interval(ran[s].values, ran[best].values).text()
+        else:
+            texts[s] = "–"
+    return f"{label.split(' (')[0]} − best (95% interval)", texts
+
+
+#: The quality metrics that get a "best setting" line.
+BEST_KEYS = ("quality.test.psnr", "quality.test.ssim", "quality.test.lpips_alex")
 
 
 CONCLUSIONS = [
@@ -182,10 +283,25 @@ CONCLUSIONS = [
                "distilling it)", beats("teacher_10N", "student_10N")),
     Conclusion("architecture", "the 8x256 field is more accurate than the 2x128 at N steps",
                beats("teacher_N", "student_N")),
+    Conclusion("distillation", "the student distilled from the 10N teacher beats the student alone at N steps",
+               beats("distilled_10N", "student_N")),
+    Conclusion("distillation", "at equal wall time, the student distilled from the 10N 8x256 teacher beats the student "
+               "alone", beats("distilled_10N", "student_time_10N")),
+    Conclusion("distillation", "at equal wall time, the student distilled from the hash-grid teacher beats the student "
+               "alone", beats("distilled_hashgrid_10N", "student_time_hashgrid_10N")),
+    Conclusion("distillation", "distilling from the hash-grid teacher costs at most 1.5x the student alone's wall time "
+               "at N, teacher pass included", cost_ratio_at_most("distilled_hashgrid_10N", "student_N", 1.5)),
     Conclusion("contrast", "the original images give the best PSNR (no contrast setting helps)", best_is("original")),
     Conclusion("contrast", "the original images give the best LPIPS", best_is("original", "quality.test.lpips_alex", higher=False)),
 ]
 
 
+def table_note(table: Table) -> str | None:
+    """The line under a table saying what its settings differ in besides what its columns name, or None."""
+    return TABLE_NOTES.get(table.experiment)
+
+
 def conclusions(table: Table) -> list[str]:
-    return [f"- {c.claim}: {c.verdict(table)}" for c in CONCLUSIONS if c.experiment == table.experiment]
+    """A line per seed conclusion of the table's experiment, then a line per "best setting"; every verdict
+    from Welch's 95% interval of the difference of seed means."""
+    return [f"- {c.claim}: {c.verdict(table)}" for c in CONCLUSIONS if c.experiment == table.experiment] + best_lines(table)

@@ -1,0 +1,7 @@
+# @package _global_
+# The student alone for the wall time that distilled_hashgrid_10N took, teacher pass included (its cost.train_wall_s).
+defaults:
+  - override /model: small
+trainer:
+  max_steps: ${grid.N10}
+  max_time: ${nerf_lab.train_wall_time:${hydra:runtime.output_dir}/../distilled_hashgrid_10N_s${seed}}
