@@ -127,10 +127,11 @@ def test_a_restart_applies_its_remedy_records_it_and_keeps_the_run_dir_consisten
 
 def test_the_remedy_ladder_changes_the_config_one_rung_at_a_time(tmp_path):
     from nerf_lab.remedies import apply_next
+    from nerf_lab.run import derive_settings
 
     ladder = ["mse_startup", "longer_startup", "lower_lr", "next_seed"]
-    cfg = compose_train(["loss=huber", "system.startup_loss=null", "data.precrop_steps=0", "trainer.max_steps=1000"],
-                        tmp_path / "run")
+    cfg = derive_settings(compose_train(["loss=huber", "system.startup_loss=null", "data.precrop_steps=0",
+                                         "trainer.max_steps=1000"], tmp_path / "run"))
     assert apply_next(cfg, ladder, 0) == (1, "mse_startup", "start-up loss MSE, start-up of 100 steps")
     assert cfg.system.startup_loss._target_ == "nerf_lab.losses.MSELoss" and cfg.data.precrop_steps == 100
     assert apply_next(cfg, ladder, 1) == (2, "longer_startup", "start-up 100 -> 200 steps")
@@ -140,9 +141,9 @@ def test_the_remedy_ladder_changes_the_config_one_rung_at_a_time(tmp_path):
     assert apply_next(cfg, ladder, 3) == (4, "next_seed", "seed 0 -> 1") and cfg.seed == 1
     assert apply_next(cfg, ladder, 4) is None
     # a rung already in place is passed over; a start-up at half the run cannot grow
-    defaults = compose_train(["trainer.max_steps=10", "data.precrop_steps=5", "data.precrop_seconds=null"], tmp_path / "d")
+    defaults = derive_settings(compose_train(["trainer.max_steps=10", "data.precrop_steps=5"], tmp_path / "d"))
     assert apply_next(defaults, ["mse_startup", "longer_startup", "next_seed"], 0) == (3, "next_seed", "seed 0 -> 1")
-    timed = compose_train(["data.precrop_steps=50", "data.precrop_seconds=12"], tmp_path / "t")
+    timed = derive_settings(compose_train(["data.precrop_steps=50", "trainer.max_time=00:00:01:00"], tmp_path / "t"))
     assert apply_next(timed, ["longer_startup"], 0) == (1, "longer_startup", "start-up 50 -> 100 steps, 12 -> 24 s")
     with pytest.raises(Exception, match="unknown \\['louder'\\]"):
         CollapseGuard(remedies=["louder"])
@@ -223,10 +224,10 @@ def test_auto_start_up_is_resolved_into_the_recipe(tmp_path):
 
     cfg = derive_settings(compose_train(["trainer.max_steps=300"], tmp_path / "a"))
     assert (cfg.data.precrop_steps, cfg.data.precrop_seconds) == (60, None)
-    assert cfg.settings_source["data.precrop_steps"] == "run length"
+    assert OmegaConf.to_container(cfg.settings_source)["data.precrop_steps"] == "run length"
     timed = derive_settings(compose_train(["trainer.max_time=00:00:02:00", "data.precrop_steps=100"], tmp_path / "b"))
     assert (timed.data.precrop_steps, timed.data.precrop_seconds) == (100, 24.0)
-    assert timed.settings_source["data.precrop_steps"] == "config"
+    assert OmegaConf.to_container(timed.settings_source)["data.precrop_steps"] == "config"
 
 
 def test_a_time_budgeted_start_up_ends_when_its_share_of_the_clock_is_spent():

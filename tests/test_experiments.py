@@ -49,7 +49,9 @@ def test_the_architecture_grids_fields_differ_only_in_the_field(tmp_path, steps)
 def test_the_architecture_grids_step_counts_are_its_only_other_factor(tmp_path):
     n, n10 = job(tmp_path, "architecture", "distill_grid=student_N"), job(tmp_path, "architecture", "distill_grid=student_10N")
     differ = sorted(k for k in set(n) | set(n10) if n.get(k) != n10.get(k))
-    assert differ == ["trainer.max_steps"] and (n["trainer.max_steps"], n10["trainer.max_steps"]) == (500, 5000)
+    # the lr schedule decays over the run's steps: its length follows them
+    assert differ == ["scheduler.total_steps", "system.scheduler.total_steps", "trainer.max_steps"]
+    assert (n["trainer.max_steps"], n10["trainer.max_steps"]) == (500, 5000) == (n["scheduler.total_steps"], n10["scheduler.total_steps"])
 
 
 def test_the_budget_grid_sweeps_five_settings_at_four_budgets(tmp_path):
