@@ -125,6 +125,8 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
                                             OmegaConf.select(cfg, "trainer.max_time"))
             OmegaConf.update(cfg, key, steps if key.endswith("steps") else seconds, merge=False)
             sources[key] = "run length"
+        else:
+            sources[key] = "config"
     if OmegaConf.select(cfg, "trainer.precision") == "auto":  # what the device supports, recorded in the recipe
         from nerf_lab.device import auto_precision
 

@@ -65,6 +65,7 @@ def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
     assert glossy.data.near == 2.0 and glossy.data.far > 4.0
     assert glossy.settings_source == {"data.background": "scene", "data.near": "config", "data.far": "scene",
                                       "model.field.use_viewdirs": "scene", "model.aabb": "scene",
+                                      "data.precrop_steps": "run length", "data.precrop_seconds": "run length",
                                       "trainer.precision": "device"}
     assert len(glossy.model.aabb) == 6 and all(lo < hi for lo, hi in zip(glossy.model.aabb[:3], glossy.model.aabb[3:]))
     assert glossy.trainer.precision == ("bf16-mixed" if cpu_has_bf16() else "32-true")  # on the CPU
