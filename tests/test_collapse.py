@@ -149,16 +149,19 @@ def test_the_remedy_ladder_changes_the_config_one_rung_at_a_time(tmp_path):
         CollapseGuard(remedies=["louder"])
 
 
+#: 150 steps of the CPU preset on the thin scene at 32 px, tested on 4 views, the guard watching without restarts.
+THIN_150 = ["data.scene=thin", "data.resolution=32", "trainer.max_steps=150", "system.lpips_nets=[]",
+            "system.turntable_frames=0", "data.test_views=4", "data.val_views=1", "trainer.val_check_interval=1000",
+            "callbacks.model_checkpoint=null", "callbacks.collapse_guard.restart=false",
+            "callbacks.collapse_guard.check_every=25", "callbacks.collapse_guard.min_step=100",
+            "callbacks.collapse_guard.patience=2"]
+
+
 @pytest.mark.slow  # two 150-step runs of the CPU preset (108 s on an AVX2-only CPU)
 def test_the_old_preset_collapses_on_a_mostly_empty_scene_and_the_defaults_train(tmp_path, scene_cache):
     """The thin scene (a small dark object, ~5% of the pixels): the CPU preset as it was (paper's infinite
     last interval, no precrop) renders only the background; with the defaults it learns the object."""
-    common = ["data.scene=thin", "data.resolution=32", "trainer.max_steps=150", "data.precrop_steps=75",
-              "system.lpips_nets=[]", "system.turntable_frames=0", "data.test_views=4", "data.val_views=1",
-              "trainer.val_check_interval=1000", "callbacks.model_checkpoint=null",
-              "callbacks.collapse_guard.restart=false", "callbacks.collapse_guard.check_every=25",
-              "callbacks.collapse_guard.min_step=100", "callbacks.collapse_guard.patience=2",
-              f"paths.cache_dir={scene_cache}"]
+    common = [*THIN_150, "data.precrop_steps=75", f"paths.cache_dir={scene_cache}"]
     old, _ = train(compose_train([*common, "model.last_interval=infinite", "data.precrop_steps=0"], tmp_path / "old"))
     new, _ = train(compose_train(common, tmp_path / "new"))
     assert old["collapse_guard"]["collapse_detected"] is True
@@ -175,12 +178,7 @@ def test_huber_collapses_without_the_mse_start_up_and_trains_with_it(tmp_path, s
     background's many rays outvote the object's few and the field settles on the empty scene. With the
     start-up's loss MSE (the default), whose pull grows with the residual, the object is in the field before
     the zoo loss takes over, and it stays."""
-    common = ["data.scene=thin", "data.resolution=32", "trainer.max_steps=150", "loss=huber",
-              "system.lpips_nets=[]", "system.turntable_frames=0", "data.test_views=4", "data.val_views=1",
-              "trainer.val_check_interval=1000", "callbacks.model_checkpoint=null",
-              "callbacks.collapse_guard.restart=false", "callbacks.collapse_guard.check_every=25",
-              "callbacks.collapse_guard.min_step=100", "callbacks.collapse_guard.patience=2",
-              f"paths.cache_dir={scene_cache}"]
+    common = [*THIN_150, "loss=huber", f"paths.cache_dir={scene_cache}"]
     without, _ = train(compose_train([*common, "system.startup_loss=null"], tmp_path / "without"))
     with_mse, _ = train(compose_train(common, tmp_path / "with"))
     assert without["startup"]["loss"] is None and with_mse["startup"] == {
