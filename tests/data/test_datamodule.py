@@ -45,8 +45,10 @@ def test_ray_batches_keep_rays_and_colours_together():
     assert len(dataset) == 3 * 12 * 10
     index = torch.randint(len(dataset), (300,), generator=torch.Generator().manual_seed(2)).tolist()
     batch = dataset[index]
-    assert set(batch) == {"origins", "directions", "rgb"}
+    assert set(batch) == {"origins", "directions", "rgb", "startup"} and batch["startup"] is False
     assert torch.equal(batch["rgb"], views.images.reshape(-1, 3)[index])
+    startup = dataset[(index, True)]  # a sampler's item: (rows, whether they are the start-up's)
+    assert startup["startup"] is True and torch.equal(startup["rgb"], batch["rgb"])
     _assert_rays_equal(batch["origins"], batch["directions"], ref_o[index], ref_d[index])
 
 
@@ -113,8 +115,10 @@ def test_datamodule_batches_carry_the_rays_of_their_pixels(scene, batch_mode):
             assert torch.equal(batch["rgb"], train.images.reshape(-1, 3)[index])
             for rank in range(2):  # a DDP process's share of the indices is its rows of the batch
                 share = loader.dataset[rank_share(index, rank, 2)]
-                assert all(torch.equal(share[k], batch[k][rank * 48:(rank + 1) * 48]) for k in share)
+                assert all(torch.equal(share[k], batch[k][rank * 48:(rank + 1) * 48]) for k in share if k != "startup")
+            assert batch["startup"] is (step < 2)  # the first precrop_steps batches are the start-up's
         else:  # a patch ray's pixel: the stored ray nearest in direction (each pixel's is distinct)
+            assert batch["startup"] is (step < 2)
             index = torch.cdist(batch["directions"].double(), ref_d.double()).argmin(dim=-1)
             assert torch.equal(batch["rgb"], train.images.reshape(-1, 3)[index])
         _assert_rays_equal(batch["origins"], batch["directions"], ref_o[index], ref_d[index])
