@@ -218,8 +218,10 @@ def test_data_that_fits_passes(tmp_path, blender_scene):
     import hydra
 
     for overrides in (["data.batch_size=128"], ["loss=ssim", "data.patch_size=8"]):
-        cfg = compose_train([*TINY, *overrides, "data=blender", f"data.root={blender_scene}", "data.resolution=8"],
-                            tmp_path / "run")
+        from nerf_lab.run import derive_settings
+
+        cfg = derive_settings(compose_train([*TINY, *overrides, "data=blender", f"data.root={blender_scene}",
+                                             "data.resolution=8"], tmp_path / "run"))  # as a run resolves it
         datamodule = hydra.utils.instantiate(cfg.data)
         datamodule.setup("fit")
         check_data(cfg, datamodule)
