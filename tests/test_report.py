@@ -116,6 +116,10 @@ def test_one_experiment_on_two_scenes_makes_two_tables_and_the_machine_is_named(
     assert machines_line(here).startswith("Machine: ") and "threads" in machines_line(here)
     mixed = machines_line([*here, *groups["loss_zoo (mic at 100 px)"][1]])
     assert "Runs from different machines" in mixed and "Another CPU" in mixed
+    from dataclasses import replace
+
+    running = replace(here[0], metrics={"status": "missing"}, machine=None)  # a job still training
+    assert machines_line([*here, running]) == machines_line(here)
     done = run_cli(["-m", "nerf_lab.report", str(sweeps["zoo"]), str(elsewhere), "--out", str(tmp_path / "report")],
                    ROOT, Path("."))
     assert done.returncode == 0, done.stderr[-3000:]

@@ -34,7 +34,11 @@ def machines_line(runs: list[Run]) -> str:
     """Where a table's runs ran; a warning where they did not all run on the same machine."""
     machines: dict[str, list[str]] = {}
     for run in runs:
+        if run.metrics.get("status") == "missing":  # a job that has not finished (or never did) ran nowhere yet
+            continue
         machines.setdefault(run.machine or "not recorded", []).append(run.dir.name)
+    if not machines:
+        return f"Machine: not recorded; scene: {runs[0].scene}."
     if len(machines) == 1:
         return f"Machine: {next(iter(machines))}; scene: {runs[0].scene}."
     listing = "; ".join(f"{m} ({', '.join(names)})" for m, names in machines.items())
