@@ -119,14 +119,13 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
             sources[key] = "default"
         else:
             raise UserInputError(f"{key}=auto needs a simulated scene (data.scene); set it for data.root")
-    for key in ("data.precrop_steps", "data.precrop_seconds"):  # the start-up follows the run's length
-        if OmegaConf.select(cfg, key) == "auto":
-            steps, seconds = startup_length(OmegaConf.select(cfg, "trainer.max_steps"),
-                                            OmegaConf.select(cfg, "trainer.max_time"))
-            OmegaConf.update(cfg, key, steps if key.endswith("steps") else seconds, merge=False)
-            sources[key] = "run length"
-        else:
-            sources[key] = "config"
+    length = dict(zip(("data.precrop_steps", "data.precrop_seconds"),  # the start-up follows the run's length
+                      startup_length(OmegaConf.select(cfg, "trainer.max_steps"), OmegaConf.select(cfg, "trainer.max_time"))))
+    for key, value in length.items():
+        auto = OmegaConf.select(cfg, key) == "auto"
+        if auto:
+            OmegaConf.update(cfg, key, value, merge=False)
+        sources[key] = "run length" if auto else "config"
     if OmegaConf.select(cfg, "trainer.precision") == "auto":  # what the device supports, recorded in the recipe
         from nerf_lab.device import auto_precision
 
@@ -305,7 +304,7 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
                    "train_step_s": round(cost.step_seconds, 3) if cost else 0.0,
                    "last_check": guard.history[-1] if guard.history else None}
         rungs_used, remedy, change = apply_next(cfg, guard.remedies, rungs_used)
-        datamodule = rebuilt_for_remedy(cfg, datamodule)
+        take_startup(cfg, datamodule)
         attempts.append({**attempt, "remedy": remedy, "change": change})
         ckpt_path = None  # a fresh start, not a resume of the collapsed weights
         if recipe.is_file():
@@ -313,12 +312,11 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
         log.warning("restart %d after a collapse: %s", len(attempts), change)
 
 
-def rebuilt_for_remedy(cfg: DictConfig, datamodule):
-    """The data module after a remedy: the same (its views loaded once) with the start-up of ``cfg.data``."""
+def take_startup(cfg: DictConfig, datamodule) -> None:
+    """After a remedy, the data module (its views loaded once) takes the start-up of ``cfg.data``."""
     datamodule.precrop_steps = int(cfg.data.get("precrop_steps") or 0)
     seconds = cfg.data.get("precrop_seconds")
     datamodule.precrop_seconds = None if seconds is None else float(seconds)
-    return datamodule
 
 
 def check_distributed(world_size: int, datamodule, distillation=None) -> None:

@@ -413,7 +413,6 @@ class NeRFDataModule(pl.LightningDataModule):
                                  f"data.precrop_seconds > 0 or null, got {precrop_steps}, {precrop_frac}, {precrop_seconds}")
         self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
         self.precrop_seconds = None if precrop_seconds is None else float(precrop_seconds)
-        self.startup: StartupPhase | None = None  # the training loader's (which steps were the start-up's)
         self.splits: dict[str, ViewSet] = {}
         self.fingerprint: dict | None = None
         # a preprocessing transform (nerf_lab.data.contrast): training images go through it; val/test keep
@@ -521,8 +520,7 @@ class NeRFDataModule(pl.LightningDataModule):
             dataset = PatchBatches(views, self.patch_size, self.n_patches, max(1, n_rays // per_batch),
                                    self.teacher_targets, self.novel_views, self.novel_fraction, self.precrop_frac)
             trainer = getattr(self, "trainer", None)
-            self.startup = StartupPhase(self.precrop_steps, self.precrop_seconds)
-            sampler = StepSampler(len(dataset), self.startup,
+            sampler = StepSampler(len(dataset), StartupPhase(self.precrop_steps, self.precrop_seconds),
                                   (lambda: batches_trained(trainer)) if trainer is not None else None)
             return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
         dataset = RayBatches(views, self.teacher_targets, self.novel_views, self.novel_fraction)
@@ -534,7 +532,6 @@ class NeRFDataModule(pl.LightningDataModule):
         sampler = RayBatchSampler(len(dataset), self.batch_size, precrop, self.precrop_steps,
                                   step_source=(lambda: batches_trained(trainer)) if trainer is not None else None,
                                   rank=rank, world_size=world_size, precrop_seconds=self.precrop_seconds)
-        self.startup = sampler.startup
         return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
 
     def _rank_and_world(self) -> tuple[int, int]:

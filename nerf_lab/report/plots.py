@@ -118,8 +118,8 @@ def _setting_points(ax, points: list[tuple[float, float, Run]]) -> None:
 
 
 def _budget_curves(ax, points: list[tuple[float, float, Run]], families: dict[str, tuple[str, str | None]]) -> None:
-    """A family's runs in one colour, a curve through its budgets' seed means (in order of time), labelled
-    at its last point."""
+    """A family's runs in one colour, a curve through its budgets' seed means (in order of time), named in
+    the legend."""
     import matplotlib
 
     cmap = matplotlib.colormaps["tab10"]

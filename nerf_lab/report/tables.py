@@ -139,7 +139,8 @@ def markdown(table: Table) -> str:
     for label, key, spec, _, cells in table.rows:
         lines.append(f"| {label} | " + " | ".join(cells[s].text(spec) for s in table.settings) + " |")
         if key == "quality.test.psnr" and interval is not None:
-            lines.append(f"| {interval[0]} | " + " | ".join(interval[1][s] for s in table.settings) + " |")
+            lines.append(f"| {interval[0]} | " + " | ".join(interval_cell(interval[1][s], bool(cells[s].values))
+                                                            for s in table.settings) + " |")
         if any(key in published.get(s, {}) for s in table.settings):
             lines.append(f"| *{label}, seed report* | " + " | ".join(
                 format(published[s][key], spec) if key in published.get(s, {}) else "" for s in table.settings) + " |")
@@ -159,15 +160,9 @@ def csv_text(table: Table) -> str:
                                   for v in (cells[s].mean, cells[s].std)]])
     interval = interval_row(table)
     if interval is not None:  # the interval's two ends, in a setting's mean and std columns
-        label, _ = interval
-        ends = {}
-        for s in table.settings:
-            cells = table.cell("quality.test.psnr", s)
-            best = max((x for x in table.settings if table.cell("quality.test.psnr", x).values),
-                       key=lambda x: table.cell("quality.test.psnr", x).mean)
-            diff = welch_interval(cells.values, table.cell("quality.test.psnr", best).values) if cells.values and s != best else None
-            ends[s] = ("" if diff is None or diff.low is None else repr(diff.low), "" if diff is None or diff.high is None else repr(diff.high))
-        writer.writerow([label.replace("(95% interval)", "95% interval low, high"), *[x for s in table.settings for x in ends[s]]])
+        label, diffs = interval
+        ends = [("", "") if d is None or not d.has_interval else (repr(d.low), repr(d.high)) for d in diffs.values()]
+        writer.writerow([label.replace("(95% interval)", "95% interval low, high"), *[x for pair in ends for x in pair]])
     return out.getvalue()
 
 
@@ -247,9 +242,10 @@ def best_lines(table: Table) -> list[str]:
     return lines
 
 
-def interval_row(table: Table, key: str = "quality.test.psnr") -> tuple[str, dict[str, str]] | None:
-    """The row ``Δ <metric> to the best (95% interval)``: each setting's difference from the best setting by
-    mean, with Welch's interval; None where the table has fewer than two settings with values."""
+def interval_row(table: Table, key: str = "quality.test.psnr") -> tuple[str, dict[str, Difference | None]] | None:
+    """The row ``<metric> − best (95% interval)``: each setting's difference from the best setting by mean,
+    with Welch's interval (None for the best and for a setting without values); None where the table has
+    fewer than two settings with values."""
     row = next(((label, higher, cells) for label, k, _, higher, cells in table.rows if k == key), None)
     if row is None:
         return None
@@ -257,17 +253,13 @@ def interval_row(table: Table, key: str = "quality.test.psnr") -> tuple[str, dic
     ran = {s: c for s, c in cells.items() if c.values}
     if len(ran) < 2:
         return None
-    sign = 1 if higher else -1
-    best = max(ran, key=lambda s: sign * ran[s].mean)
-    texts = {}
-    for s in table.settings:
-        if s == best:
-            texts[s] = "best"
-        elif s in ran:
-            texts[s] = welch_interval(ran[s].values, ran[best].values).text()
-        else:
-            texts[s] = "–"
-    return f"{label.split(' (')[0]} − best (95% interval)", texts
+    best = max(ran, key=lambda s: (1 if higher else -1) * ran[s].mean)
+    return f"{label.split(' (')[0]} − best (95% interval)", {
+        s: welch_interval(ran[s].values, ran[best].values) if s in ran and s != best else None for s in table.settings}
+
+
+def interval_cell(diff: Difference | None, has_values: bool) -> str:
+    return diff.text() if diff is not None else ("best" if has_values else "–")
 
 
 #: The quality metrics that get a "best setting" line.
