@@ -60,6 +60,10 @@ system:
   n_fine: ${model.n_fine}
   near: ${data.near}
   far: ${data.far}
+  # a forward-facing capture's NDC (data.ndc=auto: on for LLFF's forward-facing scenes); null: world space
+  ndc: ${oc.select:data.ndc,null}
+  # an unbounded 360° capture (data.contraction=auto: on for one): lin-disparity samples, mip-NeRF 360's contraction
+  contract: ${oc.select:data.contraction,false}
   last_interval: ${model.last_interval}
   background: ${data.background}
   loss_weights:

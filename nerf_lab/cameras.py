@@ -2,11 +2,17 @@
 
 A camera-to-world matrix ``c2w`` maps camera coordinates to world coordinates; the camera looks down its
 local −z axis with +y up and +x right. Pixel ``(row j, column i)`` has its centre at ``(i + 0.5, j + 0.5)``.
+
+A camera's intrinsics are ``(fx, fy, cx, cy)`` in pixels, the principal point measured from the image's
+top-left corner (COLMAP's and OpenCV's convention: a centred camera has ``cx = W / 2``, ``cy = H / 2``).
+Every function that takes ``camera`` accepts a single focal length (a centred pinhole with square pixels,
+the Blender format's ``camera_angle_x``) or an intrinsics tensor ``(..., 4)``.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
@@ -19,24 +25,53 @@ def focal_from_fov(camera_angle_x: float, width: int) -> float:
     return 0.5 * width / math.tan(0.5 * camera_angle_x)
 
 
-def camera_directions(height: int, width: int, focal: float, dtype: torch.dtype = torch.float32) -> Tensor:
+Camera = float | Tensor
+"""A focal length in pixels (a centred pinhole with square pixels) or intrinsics ``(..., 4)``: fx, fy, cx, cy."""
+
+
+def centred_intrinsics(focal: float, height: int, width: int) -> Tensor:
+    """Intrinsics (4,) float64 of a centred pinhole with square pixels: ``(f, f, W / 2, H / 2)``."""
+    return torch.tensor([focal, focal, 0.5 * width, 0.5 * height], dtype=torch.float64)
+
+
+def as_intrinsics(camera: Camera, height: int, width: int) -> Tensor:
+    """``camera`` as an intrinsics tensor (..., 4) float64 (fx, fy, cx, cy)."""
+    if isinstance(camera, Tensor):
+        assert camera.shape[-1] == 4, f"intrinsics must be (..., 4) (fx, fy, cx, cy), got {tuple(camera.shape)}"
+        return camera.to(torch.float64)
+    return centred_intrinsics(float(camera), height, width)
+
+
+def scale_intrinsics(intrinsics: Tensor, scale_x: float, scale_y: float) -> Tensor:
+    """Intrinsics (..., 4) of the same cameras after their images are resampled by ``scale_x`` in width and
+    ``scale_y`` in height (pixel edges map to pixel edges: the principal point scales with the image)."""
+    return intrinsics * intrinsics.new_tensor([scale_x, scale_y, scale_x, scale_y])
+
+
+def camera_directions(height: int, width: int, camera: Camera, dtype: torch.dtype = torch.float32) -> Tensor:
     """Unnormalised ray directions in camera coordinates for every pixel centre.
 
     Returns:
         dirs: (height, width, 3), with z = -1.
     """
     rows, cols = torch.meshgrid(torch.arange(height, dtype=dtype), torch.arange(width, dtype=dtype), indexing="ij")
-    return pixel_directions(rows, cols, height, width, focal)
+    return pixel_directions(rows, cols, height, width, camera)
 
 
-def pixel_directions(row: Tensor, col: Tensor, height: int, width: int, focal: float) -> Tensor:
+def pixel_directions(row: Tensor, col: Tensor, height: int, width: int, camera: Camera) -> Tensor:
     """Unnormalised camera-space directions through the centres of pixels (``row``, ``col``), any shape
-    (...) of the same floating dtype -> (..., 3), with z = -1."""
+    (...) of the same floating dtype -> (..., 3), with z = -1: ``((i + 0.5 - cx) / fx, -(j + 0.5 - cy) / fy, -1)``.
+    ``camera``: a focal length, or intrinsics (4,) or (..., 4) broadcasting against ``row``."""
     j, i = row + 0.5, col + 0.5
-    return torch.stack([(i - 0.5 * width) / focal, -(j - 0.5 * height) / focal, -torch.ones_like(i)], dim=-1)
+    if not isinstance(camera, Tensor):
+        focal = float(camera)
+        return torch.stack([(i - 0.5 * width) / focal, -(j - 0.5 * height) / focal, -torch.ones_like(i)], dim=-1)
+    k = camera.to(i.dtype)
+    fx, fy, cx, cy = k[..., 0], k[..., 1], k[..., 2], k[..., 3]
+    return torch.stack([(i - cx) / fx, -(j - cy) / fy, -torch.ones_like(i)], dim=-1)
 
 
-def rays_from_pose(c2w: Tensor, height: int, width: int, focal: float) -> tuple[Tensor, Tensor]:
+def rays_from_pose(c2w: Tensor, height: int, width: int, camera: Camera) -> tuple[Tensor, Tensor]:
     """World-space rays through every pixel centre of one camera.
 
     Args:
@@ -47,7 +82,7 @@ def rays_from_pose(c2w: Tensor, height: int, width: int, focal: float) -> tuple[
     """
     assert c2w.shape[-2:] in ((3, 4), (4, 4)), f"c2w must be (3,4) or (4,4), got {tuple(c2w.shape)}"
     c2w = c2w.to(torch.float64)
-    dirs_cam = camera_directions(height, width, focal, dtype=torch.float64)
+    dirs_cam = camera_directions(height, width, camera, dtype=torch.float64)
     dirs = dirs_cam @ c2w[:3, :3].T
     dirs = dirs / dirs.norm(dim=-1, keepdim=True)
     origins = c2w[:3, 3].expand_as(dirs)
@@ -55,7 +90,7 @@ def rays_from_pose(c2w: Tensor, height: int, width: int, focal: float) -> tuple[
 
 
 def pixel_rays(c2w: Tensor, view: Tensor, row: Tensor, col: Tensor, height: int, width: int,
-               focal: float) -> tuple[Tensor, Tensor]:
+               camera: Camera) -> tuple[Tensor, Tensor]:
     """World-space rays through chosen pixel centres of several cameras: the rays :func:`rays_from_pose`
     gives at those pixels (the same float64 arithmetic, so equal to float32 round-off), without computing
     the others.
@@ -63,13 +98,16 @@ def pixel_rays(c2w: Tensor, view: Tensor, row: Tensor, col: Tensor, height: int,
     Args:
         c2w: (n, 3, 4) or (n, 4, 4) camera-to-world matrices.
         view, row, col: (k,) integer indices: camera, pixel row (< height) and column (< width) of each ray.
+        camera: a focal length shared by every camera, or intrinsics (n, 4), one row per camera.
 
     Returns:
         origins: (k, 3); directions: (k, 3), unit length; float32.
     """
     assert c2w.shape[-2:] in ((3, 4), (4, 4)), f"c2w must be (n,3,4) or (n,4,4), got {tuple(c2w.shape)}"
     c2w = c2w.to(torch.float64)[view]
-    dirs_cam = pixel_directions(row.to(torch.float64), col.to(torch.float64), height, width, focal)
+    if isinstance(camera, Tensor) and camera.dim() == 2:
+        camera = camera.to(torch.float64)[view]
+    dirs_cam = pixel_directions(row.to(torch.float64), col.to(torch.float64), height, width, camera)
     dirs = (c2w[:, :3, :3] @ dirs_cam[:, :, None])[:, :, 0]
     dirs = dirs / dirs.norm(dim=-1, keepdim=True)
     return c2w[:, :3, 3].float().contiguous(), dirs.float().contiguous()
@@ -120,3 +158,43 @@ def spherical_pose(
         dtype=torch.float64,
     )
     return look_at(eye, t)
+
+
+@dataclass(frozen=True)
+class NDCCamera:
+    """Normalised device coordinates of a forward-facing capture (NeRF's ``ndc_rays``, appendix C): the
+    frustum of a camera at the world origin looking down −z, from the plane z = −``near_plane`` to infinity,
+    mapped to the cube [−1, 1]³; a ray in it runs from t = 0 (the near plane) to t = 1 (infinity).
+
+    ``fx``, ``fy``: the focal lengths in pixels of the image ``width`` × ``height`` (the principal point is
+    taken as centred, as LLFF's cameras are). A world point (x, y, z) maps to
+    ``(−fx/(W/2) · x/z, −fy/(H/2) · y/z, 1 + 2·near_plane/z)``.
+    """
+
+    fx: float
+    fy: float
+    width: int
+    height: int
+    near_plane: float = 1.0
+
+    def point(self, points: Tensor) -> Tensor:
+        """World points (..., 3) in front of the camera (z < 0) -> NDC points (..., 3): the closed form."""
+        x, y, z = points.unbind(-1)
+        return torch.stack([-self.fx / (0.5 * self.width) * x / z, -self.fy / (0.5 * self.height) * y / z,
+                            1.0 + 2.0 * self.near_plane / z], dim=-1)
+
+    def rays(self, origins: Tensor, directions: Tensor) -> tuple[Tensor, Tensor]:
+        """World rays (n, 3) -> NDC rays (n, 3): origins on the near plane (t = 0), directions to the point at
+        infinity (t = 1), not unit length. A ray's world points o + s·d with s > 0 beyond the near plane map
+        onto o' + t·d' for t in [0, 1) (NeRF's formula, its eq. 25-26, with origins first moved to the near
+        plane)."""
+        oz = origins[..., 2]
+        dz = directions[..., 2]
+        shift = -(self.near_plane + oz) / dz
+        o = origins + shift[..., None] * directions
+        ox, oy, oz = o.unbind(-1)
+        dx, dy, dz = directions.unbind(-1)
+        ax, ay = -self.fx / (0.5 * self.width), -self.fy / (0.5 * self.height)
+        o_ndc = torch.stack([ax * ox / oz, ay * oy / oz, 1.0 + 2.0 * self.near_plane / oz], dim=-1)
+        d_ndc = torch.stack([ax * (dx / dz - ox / oz), ay * (dy / dz - oy / oz), -2.0 * self.near_plane / oz], dim=-1)
+        return o_ndc, d_ndc

@@ -285,7 +285,7 @@ class Distillation(pl.Callback):
             del train_origins, train_directions
             targets: dict[str, Any] = {"train": {k: rendered[k].float().cpu() for k in TARGETS}}
             if len(poses):
-                pairs = [rays_from_pose(p, train.height, train.width, train.focal) for p in poses]
+                pairs = [rays_from_pose(p, train.height, train.width, train.camera(0)) for p in poses]
                 origins = torch.stack([o for o, _ in pairs])
                 directions = torch.stack([d for _, d in pairs])
                 novel = teacher.render(origins.to(device), directions.to(device), self.render_chunk, skip)

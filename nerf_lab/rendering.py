@@ -7,8 +7,9 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from nerf_lab.cameras import NDCCamera
 from nerf_lab.occupancy import evaluate_field, kept_samples
-from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
+from nerf_lab.sampling import contract, lin_disp_samples, midpoints, pdf_samples, stratified_samples
 
 #: Densities above this are clamped (documented limit): sigma * delta stays finite in float32 for any
 #: delta up to LAST_DELTA, and a sample this dense is opaque whatever its interval.
@@ -91,10 +92,47 @@ class RaySamplingConfig:
     near: float = 2.0
     far: float = 6.0
     last_delta: float | None = LAST_DELTA
+    #: a forward-facing capture's NDC (:class:`~nerf_lab.cameras.NDCCamera`): rays are sampled in NDC between
+    #: ``near`` = 0 and ``far`` = 1 and the intervals measured in NDC (NeRF's ``dists * |rays_d|``); the
+    #: field sees NDC points and the world view directions. None: world space.
+    ndc: NDCCamera | None = None
+    #: an unbounded (360°) scene: samples spaced linearly up to the unit cube and in disparity beyond
+    #: (:func:`~nerf_lab.sampling.lin_disp_samples`), and the field (and any occupancy grid) fed the contracted
+    #: points (:func:`~nerf_lab.sampling.contract`: all of space inside [−2, 2]³, the box they are built on)
+    contract: bool = False
+
+    def depths(self, n_rays: int, n_samples: int, perturb: bool, device) -> Tensor:
+        """The coarse pass's sorted depths (n_rays, n_samples) on [near, far]."""
+        if self.contract:
+            return lin_disp_samples(n_rays, n_samples, self.near, self.far, perturb, device)
+        return stratified_samples(n_rays, n_samples, self.near, self.far, perturb, device)
+
+    def field_points(self, points: Tensor) -> Tensor:
+        """Where the field is evaluated for samples at world (or NDC) ``points`` (..., 3)."""
+        return contract(points) if self.contract else points
 
     def last_interval(self, t: Tensor) -> float | Tensor:
         """The last interval's length for sorted samples ``t`` (n_rays, n_samples): a float or (n_rays,)."""
         return self.last_delta if self.last_delta is not None else (self.far - t[:, -1]).clamp_min(0.0)
+
+    def sample_rays(self, origins: Tensor, directions: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:
+        """The rays (n, 3) the samples are taken along, and their length per unit of t (n,) to measure
+        intervals by: world rays and None, or their NDC rays and ``|d_ndc|``."""
+        if self.ndc is None:
+            return origins, directions, None
+        o, d = self.ndc.rays(origins, directions)
+        return o, d, d.norm(dim=-1)
+
+    def composite(self, rgb: Tensor | None, sigma: Tensor, t: Tensor, background: Tensor | None,
+                  length: Tensor | None) -> dict[str, Tensor]:
+        """:func:`composite` of samples at ``t`` (n_rays, n_samples) along rays whose t-unit has length
+        ``length`` (n_rays,) (None: unit rays); depth stays in units of t."""
+        if length is None:
+            return composite(rgb, sigma, t, background, self.last_interval(t))
+        scale = length.to(t)[:, None]
+        out = composite(rgb, sigma, t * scale, background, self.last_interval(t) * scale[:, 0])
+        out["depth"] = out["depth"] / scale[:, 0].to(out["depth"])
+        return out
 
 
 def render_rays(
@@ -112,7 +150,8 @@ def render_rays(
     coarse depths and importance samples drawn from the coarse weights (sorted), as in NeRF §5.2.
 
     Args:
-        origins, directions: (n_rays, 3); directions unit length.
+        origins, directions: (n_rays, 3) world rays; directions unit length (the field's view directions;
+            with ``sampling.ndc`` the samples are taken along their NDC rays).
         coarse_rgb: evaluate the coarse colour head (needed for the coarse loss; test-time rendering with a
             fine field skips it).
         occupancy: an :class:`nerf_lab.occupancy.OccupancyGrid`: once it is active, samples in its empty
@@ -124,11 +163,12 @@ def render_rays(
         evaluations these rays took, both passes.
     """
     n_rays = origins.shape[0]
-    t_coarse = stratified_samples(n_rays, sampling.n_coarse, sampling.near, sampling.far, perturb, origins.device)
-    points = origins[:, None, :] + directions[:, None, :] * t_coarse[..., None]
+    ray_o, ray_d, length = sampling.sample_rays(origins, directions)
+    t_coarse = sampling.depths(n_rays, sampling.n_coarse, perturb, origins.device)
+    points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t_coarse[..., None])
     rgb, sigma, samples = evaluate_field(coarse_field, points, directions, kept_samples(occupancy, points),
                                          with_rgb=coarse_rgb or fine_field is None)
-    coarse = composite(rgb, sigma, t_coarse, background, sampling.last_interval(t_coarse))
+    coarse = sampling.composite(rgb, sigma, t_coarse, background, length)
     out = {f"{k}_coarse": v for k, v in coarse.items() if k != "weights"}
     if fine_field is None or sampling.n_fine == 0:
         out.update({k: v for k, v in coarse.items() if k != "weights"})
@@ -137,9 +177,9 @@ def render_rays(
     t_mid = midpoints(t_coarse)
     t_importance = pdf_samples(t_mid, coarse["weights"][:, 1:-1], sampling.n_fine, deterministic=not perturb)
     t_fine = torch.sort(torch.cat([t_coarse, t_importance], dim=-1), dim=-1).values
-    points = origins[:, None, :] + directions[:, None, :] * t_fine[..., None]
+    points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t_fine[..., None])
     rgb, sigma, fine_samples = evaluate_field(fine_field, points, directions, kept_samples(occupancy, points))
-    fine = composite(rgb, sigma, t_fine, background, sampling.last_interval(t_fine))
+    fine = sampling.composite(rgb, sigma, t_fine, background, length)
     out.update({k: v for k, v in fine.items() if k != "weights"})
     out["samples"] = samples + fine_samples
     return out
@@ -201,10 +241,11 @@ def _render_skipping_empty(coarse_field, fine_field, origins: Tensor, directions
     """``render_rays`` for the rays whose coarse opacity exceeds ``threshold``; the rest keep their coarse
     opacity and depth and show the background through it. (n, 3) rays → ``rgb`` (n, 3), ``depth``, ``opacity`` (n,),
     ``samples`` ()."""
-    t = stratified_samples(origins.shape[0], sampling.n_coarse, sampling.near, sampling.far, False, origins.device)
-    points = origins[:, None, :] + directions[:, None, :] * t[..., None]
+    ray_o, ray_d, length = sampling.sample_rays(origins, directions)
+    t = sampling.depths(origins.shape[0], sampling.n_coarse, False, origins.device)
+    points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t[..., None])
     _, sigma, samples = evaluate_field(coarse_field, points, directions, kept_samples(occupancy, points), with_rgb=False)
-    coarse = composite(None, sigma, t, None, sampling.last_interval(t))
+    coarse = sampling.composite(None, sigma, t, None, length)
     opacity, depth = coarse["opacity"].float(), coarse["depth"].float()
     bg = torch.zeros(3, device=origins.device) if background is None else background.to(origins.device).float()
     rgb = (1.0 - opacity)[:, None] * bg

@@ -65,7 +65,8 @@ def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
 
 #: Settings a run can take from its scene: config key -> key of ``scene_settings``.
 SCENE_DERIVED = {"data.background": "background", "data.near": "near", "data.far": "far",
-                 "model.field.use_viewdirs": "use_viewdirs", "model.aabb": "aabb"}
+                 "model.field.use_viewdirs": "use_viewdirs", "model.aabb": "aabb",
+                 "data.ndc": "ndc", "data.scene_type": "scene_type", "data.contraction": "contraction"}
 
 
 #: The longest start-up (NeRF's precrop_iters), and the share of a run's length that a start-up takes below it.
@@ -83,6 +84,18 @@ def startup_length(max_steps, max_time) -> tuple[int, float | None]:
         steps = min(steps, int(max_steps * STARTUP_SHARE))
     budget = max_time_seconds(max_time)
     return steps, (round(budget * STARTUP_SHARE, 3) if budget else None)
+
+
+def capture_values(cfg: DictConfig) -> dict:
+    """The ``auto`` settings of a real capture (``data.reader`` on ``data.root``), from its camera files
+    alone (:func:`nerf_lab.data.captures.capture_settings`): near/far, NDC, the scene type, the box."""
+    from hydra.utils import instantiate
+
+    from nerf_lab.data.captures import capture_settings
+
+    capture = instantiate(cfg.data.reader)(cfg.data.root)
+    return capture_settings(capture, cfg.data.get("resolution"), OmegaConf.select(cfg, "data.ndc", default="auto"),
+                            OmegaConf.select(cfg, "data.scene_type", default="auto"))
 
 
 def derive_settings(cfg: DictConfig) -> DictConfig:
@@ -103,8 +116,17 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
         scene_values = scene_settings(load_scene_spec(cfg.data.scene))
         if scene_values.get("background") is None:  # transparent scenes are trained against white
             scene_values["background"] = [1.0, 1.0, 1.0]
+    ndc_switch = OmegaConf.select(cfg, "data.ndc", default=None)
+    if cfg.data.get("reader") and cfg.data.get("root") and (wanted or isinstance(ndc_switch, bool)):
+        scene_values = capture_values(cfg)  # a real capture: from its cameras
     sources = {}
     for key, name in SCENE_DERIVED.items():
+        if OmegaConf.select(cfg, key, default="__absent__") == "__absent__":
+            continue  # a setting this data config does not have (data.ndc of a Blender scene)
+        if key == "data.ndc" and isinstance(ndc_switch, bool) and scene_values:  # data.ndc=true/false: its camera
+            OmegaConf.update(cfg, key, scene_values["ndc"], merge=False)
+            sources[key] = "config"
+            continue
         if key not in wanted:
             sources[key] = "config"
         elif name in scene_values:

@@ -85,3 +85,40 @@ def pdf_samples(
 def midpoints(t: Tensor) -> Tensor:
     """Midpoints of consecutive depths. t: (n_rays, n) -> (n_rays, n - 1)."""
     return 0.5 * (t[:, 1:] + t[:, :-1])
+
+
+def contract(points: Tensor) -> Tensor:
+    """mip-NeRF 360's scene contraction (Barron et al. 2022, eq. 10) with the L∞ norm (as Instant-NGP's and
+    nerfstudio's grids take it, so that the contracted space is the whole cube [−2, 2]³ a grid covers):
+    points with ‖x‖∞ ≤ 1 stay, the others map to ``(2 − 1/‖x‖∞) · x/‖x‖∞``, so that all of space lies in
+    ‖x‖∞ < 2, continuous (and continuously differentiable) at ‖x‖∞ = 1. (..., 3) -> (..., 3)."""
+    norm = points.abs().amax(dim=-1, keepdim=True)
+    outside = norm > 1
+    safe = torch.where(outside, norm, torch.ones_like(norm))
+    return torch.where(outside, (2 - 1 / safe) * points / safe, points)
+
+
+def lin_disp_samples(
+    n_rays: int,
+    n_samples: int,
+    near: float,
+    far: float,
+    perturb: bool,
+    device: torch.device | str = "cpu",
+    generator: torch.Generator | None = None,
+    boundary: float = 1.0,
+) -> Tensor:
+    """Depths for an unbounded scene (nerfstudio's ``UniformLinDispPiecewiseSampler``): half of the
+    ``n_samples`` bins evenly spaced in depth on [near, boundary], the other half evenly spaced in disparity
+    (1/t) on [boundary, far], so that the far background takes as many samples as the foreground and they
+    thin out as its contraction squeezes it. Bins are jittered when ``perturb``, else at their centres.
+
+    Returns:
+        t: (n_rays, n_samples), float32, sorted, in [near, far].
+    """
+    if not 0 <= near < boundary < far:
+        raise ValueError(f"lin_disp_samples needs 0 <= near < boundary < far, got {near}, {boundary}, {far}")
+    s = stratified_samples(n_rays, n_samples, 0.0, 1.0, perturb, device, generator)
+    linear = near + (boundary - near) * (2 * s)
+    disparity = 1 / (1 / boundary - (2 * s - 1) * (1 / boundary - 1 / far))
+    return torch.where(s < 0.5, linear, disparity)

@@ -1,6 +1,7 @@
 """Command line of the built-in scene simulator.
 
     python -m nerf_lab.simulate scene=<name> out=<dir> [scene.cameras.resolution=32 ...]
+    python -m nerf_lab.simulate scene=<name> out=<dir> format=llff|colmap|nerfstudio
     python -m nerf_lab.simulate contact_sheet=docs/scenes.png
 
 The config is ``conf/simulate.yaml`` (composed with Hydra's compose API, so no run directory is created);
@@ -92,6 +93,15 @@ def contact_sheet(path: str | Path, scenes: Sequence[str] | None = None, scale: 
     return path
 
 
+def capture_writers() -> dict:
+    """``format`` -> the function that writes a Blender-format scene dir in a real capture's layout."""
+    from nerf_lab.data.colmap import write_colmap
+    from nerf_lab.data.llff import write_llff
+    from nerf_lab.data.nerfstudio import write_nerfstudio
+
+    return {"llff": write_llff, "colmap": write_colmap, "nerfstudio": write_nerfstudio}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     from omegaconf import OmegaConf
 
@@ -113,9 +123,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("error: out=<dir> is required (or contact_sheet=<png>)", file=sys.stderr)
         return 2
     spec = OmegaConf.to_container(cfg.scene, resolve=True)
+    writers = capture_writers()
+    if cfg.format != "blender" and cfg.format not in writers:
+        print(f"error: format={cfg.format}: expected blender, {', '.join(writers)}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
-        out = simulate_scene(spec, cfg.out, progress=bool(cfg.progress))
+        if cfg.format == "blender":
+            out = simulate_scene(spec, cfg.out, progress=bool(cfg.progress))
+        else:
+            import tempfile
+
+            with tempfile.TemporaryDirectory() as blender_dir:
+                simulate_scene(spec, blender_dir, progress=bool(cfg.progress))
+                out = writers[cfg.format](blender_dir, cfg.out)
     except SceneSpecError as err:
         print(f"error: invalid scene spec: {err}", file=sys.stderr)
         return 2

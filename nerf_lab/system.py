@@ -123,6 +123,8 @@ class NeRFSystem(pl.LightningModule):
         occupancy: bool = False,
         occupancy_grid: Callable[..., nn.Module] | None = None,
         startup_loss: nn.Module | None = None,
+        ndc: Mapping[str, float] | None = None,
+        contract: bool = False,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
@@ -136,8 +138,12 @@ class NeRFSystem(pl.LightningModule):
 
             raise UserInputError(f"system.scheduler_interval must be 'step' or 'epoch', got {scheduler_interval!r}")
         self.scheduler_interval = scheduler_interval  # the lr scheduler steps after every step, or every epoch
+        # a forward-facing capture's NDC (data.ndc, resolved by nerf_lab.run.derive_settings): samples in NDC
+        from nerf_lab.cameras import NDCCamera
+
         self.sampling = RaySamplingConfig(n_coarse=n_coarse, n_fine=n_fine if fine_field is not None else 0,
-                                          near=float(near), far=float(far), last_delta=last_delta(last_interval))
+                                          near=float(near), far=float(far), last_delta=last_delta(last_interval),
+                                          ndc=NDCCamera(**ndc) if ndc else None, contract=bool(contract))
         self.register_buffer("background", None if background is None else torch.tensor(background, dtype=torch.float32),
                              persistent=False)
         self.loss_weights = dict(loss_weights or {"coarse": 1.0, "fine": 1.0})
@@ -172,8 +178,9 @@ class NeRFSystem(pl.LightningModule):
             from nerf_lab.errors import UserInputError
 
             raise UserInputError("model.occupancy=true needs system.occupancy_grid (conf/train.yaml)")
-        self.occupancy = (occupancy_grid(step_size=(float(far) - float(near)) / max(1, int(n_coarse)))
-                          if occupancy else None)
+        # (in a contracted scene the grid spans [-2, 2]^3 and the samples its side)
+        step_extent = 4.0 if contract else float(far) - float(near)
+        self.occupancy = (occupancy_grid(step_size=step_extent / max(1, int(n_coarse))) if occupancy else None)
         self.train_samples, self.train_sample_rays = 0, 0
         self.render_samples_per_ray: list[float] = []
 
@@ -542,7 +549,7 @@ class NeRFSystem(pl.LightningModule):
         frames = []
         poses = datamodule.turntable_poses(self.turntable_frames)
         for pose in tqdm(poses, desc="turntable", unit="frame", leave=False):
-            origins, directions = rays_from_pose(pose, views.height, views.width, views.focal)
+            origins, directions = rays_from_pose(pose, views.height, views.width, views.camera(0))
             with self.trainer.precision_plugin.forward_context():  # epoch-end hooks run outside it
                 out = self.render_views(origins.to(self.device), directions.to(self.device))
             frames.append(torch.cat([out["rgb"].cpu(), depth_to_rgb(out["depth"].cpu(), out["opacity"].cpu(), depth_range)], dim=1))

@@ -63,3 +63,25 @@ def run_with_recipe(overrides: list[str], out: Path, scene_cache: Path) -> dict:
     OmegaConf.save(cfg, out / ".hydra" / "config.yaml")
     metrics, objects = train(cfg)
     return {"metrics": metrics, **objects}
+
+
+@pytest.fixture(scope="session")
+def simulated_captures(tmp_path_factory) -> dict[str, Path]:
+    """The default scene at 16 px (8 train, 1 val, 2 test views), simulated once and written in every
+    layout: ``blender`` (the simulator's own), ``llff``, ``colmap``, ``nerfstudio`` -> its dir."""
+    import copy
+
+    import yaml
+
+    from nerf_lab.data.simulator import simulate_scene
+    from nerf_lab.simulate import capture_writers
+
+    spec = copy.deepcopy(yaml.safe_load((CONF_DIR / "scene" / "default.yaml").read_text()))
+    spec["cameras"].update(resolution=16, views={"train": 8, "val": 1, "test": 2})
+    root = tmp_path_factory.mktemp("captures")
+    dirs = {"blender": simulate_scene(spec, root / "blender")}
+    for name, write in capture_writers().items():
+        dirs[name] = Path(write(dirs["blender"], root / name))
+        if dirs[name].is_file():  # a writer that returns its json
+            dirs[name] = dirs[name].parent
+    return dirs

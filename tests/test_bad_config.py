@@ -131,9 +131,11 @@ def test_legal_edge_values_pass(tmp_path):
 
 
 @pytest.mark.parametrize("group", ["experiment", "model", "loss", "scheduler", "data"])
-def test_every_shipped_config_passes_the_checks(group, tmp_path, scene_cache):
+def test_every_shipped_config_passes_the_checks(group, tmp_path, scene_cache, simulated_captures):
     for option in sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml")):
         extra = ["data.root=/some/scene"] if (group, option) == ("data", "blender") else []
+        if group == "data" and option in simulated_captures:  # a real capture's reader reads its cameras
+            extra = [f"data.root={simulated_captures[option]}"]
         cfg = compose_train([f"{group}={option}", *extra, f"paths.cache_dir={scene_cache}"], tmp_path / option)
         check_values(derive_settings(cfg))
 

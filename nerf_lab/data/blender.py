@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from nerf_lab.cameras import focal_from_fov
+from nerf_lab.cameras import Camera, focal_from_fov
 
 
 class DatasetFormatError(ValueError):
@@ -25,7 +25,10 @@ class ViewSet:
 
     images: (n, H, W, 3) float32 in [0, 1], blended onto ``background``; alphas: (n, H, W) or None when
     the split has poses only; poses: (n, 4, 4) camera-to-world; depths: (n, H, W) exact depth when the
-    scene ships it (simulated scenes), else None.
+    scene ships it (simulated scenes), else None. ``focal``: the focal length in pixels of a centred pinhole
+    with square pixels (the Blender format's cameras); ``intrinsics``: (n, 4) float64 (fx, fy, cx, cy) per
+    view, at the working resolution, for cameras that are not (real captures); None: every view is the
+    centred pinhole of ``focal``. Rays come from :meth:`camera`/:attr:`cameras`.
     """
 
     poses: Tensor
@@ -36,6 +39,16 @@ class ViewSet:
     alphas: Tensor | None = None
     depths: Tensor | None = None
     names: list[str] | None = None
+    intrinsics: Tensor | None = None
+
+    @property
+    def cameras(self) -> "Camera":
+        """What the ray functions of :mod:`nerf_lab.cameras` take for all views: intrinsics (n, 4) or the focal."""
+        return self.intrinsics if self.intrinsics is not None else self.focal
+
+    def camera(self, k: int) -> "Camera":
+        """View ``k``'s camera: its intrinsics (4,) or the shared focal length."""
+        return self.intrinsics[k] if self.intrinsics is not None else self.focal
 
 
 #: Tolerance on a camera-to-world matrix: max |R^T R - I| of its rotation block, and max |last row - [0, 0, 0, 1]|.

@@ -22,7 +22,7 @@ def view_rays(views: ViewSet) -> tuple[Tensor, Tensor]:
     """Rays of every pixel of every view, all held at once (for a consumer that needs every ray; training
     batches compute theirs from pixel indices, :func:`flat_pixel_rays`). Returns origins, directions:
     (n, H, W, 3)."""
-    pairs = [rays_from_pose(pose, views.height, views.width, views.focal) for pose in views.poses]
+    pairs = [rays_from_pose(pose, views.height, views.width, views.camera(k)) for k, pose in enumerate(views.poses)]
     return torch.stack([o for o, _ in pairs]), torch.stack([d for _, d in pairs])
 
 
@@ -39,7 +39,7 @@ def flat_pixel_rays(views: ViewSet, index: Tensor) -> tuple[Tensor, Tensor]:
     pixels = views.height * views.width
     view, within = index.div(pixels, rounding_mode="floor"), index.remainder(pixels)
     row, col = within.div(views.width, rounding_mode="floor"), within.remainder(views.width)
-    return pixel_rays(views.poses, view, row, col, views.height, views.width, views.focal)
+    return pixel_rays(views.poses, view, row, col, views.height, views.width, views.cameras)
 
 
 class RayBatches(Dataset):
@@ -160,7 +160,7 @@ class PatchBatches(Dataset):
                               self.precrop_frac if startup else 1.0)
         train = self._cut({"rgb": self.rgb, **self.extras}, pixels)
         v, rows, cols = (p.reshape(-1) for p in pixels)
-        origins, directions = pixel_rays(views.poses, v, rows, cols, views.height, views.width, views.focal)
+        origins, directions = pixel_rays(views.poses, v, rows, cols, views.height, views.width, views.cameras)
         train = {"origins": origins, "directions": directions, **train}
         batch = {**train, "patch_size": self.patch_size, "startup": bool(startup)}
         if self.novel is None:
@@ -186,7 +186,7 @@ class ImageViews(Dataset):
 
     def __getitem__(self, i: int) -> dict[str, Tensor]:
         views = self.views
-        origins, directions = rays_from_pose(views.poses[i], views.height, views.width, views.focal)
+        origins, directions = rays_from_pose(views.poses[i], views.height, views.width, views.camera(i))
         item = {"origins": origins, "directions": directions, "index": i}
         if self.views.images is not None:
             item["rgb"], item["alpha"] = self.views.images[i], self.views.alphas[i]
@@ -356,8 +356,9 @@ def _unbatched(batch):
 
 
 class NeRFDataModule(pl.LightningDataModule):
-    """Serves a Blender-format scene directory (``root``) or a simulated scene (``scene``, generated once
-    into ``cache_dir``).
+    """Serves a Blender-format scene directory (``root``), a real capture (``root`` read by ``reader``:
+    ``data=llff``, ``colmap``, ``nerfstudio``; :mod:`nerf_lab.data.captures`) or a simulated scene
+    (``scene``, generated once into ``cache_dir``).
 
     Args:
         batch_size: rays per optimiser step (``batch_mode='rays'``).
@@ -393,10 +394,23 @@ class NeRFDataModule(pl.LightningDataModule):
         precrop_frac: float = 0.5,
         precrop_seconds: float | None = None,
         preprocess=None,
+        reader: Callable | None = None,
+        ndc: dict | None = None,
+        scene_type: str | None = None,
+        contraction: bool | None = None,
     ) -> None:
         super().__init__()
         if (root is None) == (scene is None):
-            raise ValueError("give exactly one of data.root (a Blender-format dir) or data.scene (a simulated scene)")
+            raise ValueError("give exactly one of data.root (a scene dir) or data.scene (a simulated scene)")
+        if reader is not None and root is None:
+            from nerf_lab.errors import UserInputError
+
+            raise UserInputError("a real capture's reader (data=llff, colmap, nerfstudio) needs data.root, the capture's dir")
+        # a real capture's reader (nerf_lab.data.captures: root -> Capture); None: the Blender format.
+        # ndc, scene_type, contraction: what nerf_lab.run.derive_settings resolved from the capture (kept for
+        # the record; the system samples from system.ndc and system.contract)
+        self.reader, self.ndc, self.scene_type, self.contraction = reader, ndc, scene_type, contraction
+        self.capture = None
         if batch_mode not in ("rays", "patches"):
             raise ValueError(f"data.batch_mode must be 'rays' or 'patches', got {batch_mode!r}")
         self.root, self.scene, self.cache_dir = root, scene, cache_dir
@@ -441,8 +455,15 @@ class NeRFDataModule(pl.LightningDataModule):
         if self.splits:
             return
         root = getattr(self, "_dir", None) or self.scene_dir
+        if self.reader is not None:
+            self.capture = self.reader(root)
         for split, limit in (("train", None), ("val", self.val_views), ("test", self.test_views)):
-            views = load_split(root, split, self.resolution, self.background)
+            if self.capture is not None:
+                from nerf_lab.data.captures import load_capture_split
+
+                views = load_capture_split(self.capture, split, self.resolution, self.background)
+            else:
+                views = load_split(root, split, self.resolution, self.background)
             if limit is not None:
                 views = _first(views, limit)
             self.splits[split] = views
@@ -590,4 +611,4 @@ def _first(views: ViewSet, n: int) -> ViewSet:
     cut = lambda x: None if x is None else x[:n]  # noqa: E731
     return ViewSet(poses=views.poses[:n], height=views.height, width=views.width, focal=views.focal,
                    images=cut(views.images), alphas=cut(views.alphas), depths=cut(views.depths),
-                   names=None if views.names is None else views.names[:n])
+                   names=None if views.names is None else views.names[:n], intrinsics=cut(views.intrinsics))

@@ -1,0 +1,30 @@
+# A nerfstudio capture: transforms.json (ns-process-data, Polycam, Record3D) + its images,
+#   python train.py data=nerfstudio data.root=/path/to/capture
+# Intrinsics global or per frame, OpenCV distortion undistorted at load; the split from train_filenames /
+# test_filenames where the file has them, else every llffhold-th view held out.
+_target_: nerf_lab.data.datamodule.NeRFDataModule
+root: ???
+scene: null
+reader:
+  _target_: nerf_lab.data.nerfstudio.read_nerfstudio
+  _partial_: true
+  llffhold: 8             # every 8th view held out (LLFF's and the NeRF paper's split)
+cache_dir: ${paths.cache_dir}/scenes
+resolution: null          # working width in pixels; null keeps the files' size
+background: auto          # auto: black (a photo has no known background)
+near: auto                # auto: from the capture (NDC: 0 and 1)
+far: auto
+ndc: auto                 # auto: NDC for a forward-facing capture; true / false force it
+scene_type: auto          # auto: from the cameras (forward | 360)
+contraction: auto         # auto: on for a 360° scene (mip-NeRF 360's contraction, lin-disparity samples)
+batch_size: 1024
+batch_mode: rays
+patch_size: 32
+n_patches: 1
+# The start-up (README: Start-up): its ray batches (and patches) come from the central precrop_frac of each
+# view, and its loss is system.startup_loss. auto: a fifth of trainer.max_steps, at most 500 steps
+precrop_steps: auto
+precrop_frac: 0.5
+precrop_seconds: auto
+val_views: null
+test_views: null
