@@ -198,3 +198,65 @@ class NDCCamera:
         o_ndc = torch.stack([ax * ox / oz, ay * oy / oz, 1.0 + 2.0 * self.near_plane / oz], dim=-1)
         d_ndc = torch.stack([ax * (dx / dz - ox / oz), ay * (dy / dz - oy / oz), -2.0 * self.near_plane / oz], dim=-1)
         return o_ndc, d_ndc
+
+
+def average_pose(poses: Tensor) -> Tensor:
+    """LLFF's average camera (NeRF's ``poses_avg``), (4, 4) float64: the mean centre, the normalised mean
+    back (+z) axis, and +x, +y made orthonormal to it from the mean up (+y) axis. ``poses``: (n, 4, 4)."""
+    poses = poses.to(torch.float64)
+    back = poses[:, :3, 2].sum(0)
+    back = back / back.norm()
+    right = torch.linalg.cross(poses[:, :3, 1].sum(0), back)
+    right = right / right.norm()
+    c2w = torch.eye(4, dtype=torch.float64)
+    c2w[:3, 0], c2w[:3, 1], c2w[:3, 2], c2w[:3, 3] = right, torch.linalg.cross(back, right), back, poses[:, :3, 3].mean(0)
+    return c2w
+
+
+def spiral_path(poses: Tensor, near: float, far: float, n_frames: int = 120, n_rotations: float = 2.0,
+                z_rate: float = 0.5) -> Tensor:
+    """LLFF's novel-view spiral for a forward-facing capture (NeRF's ``render_path_spiral``): the camera
+    circles ``n_rotations`` times about the average pose in its image plane, with radii the 90th
+    percentile of the cameras' offsets from it, moving in and out along its axis at ``z_rate`` of the
+    turn, always looking at the point at NeRF's focus depth ``1 / (0.25 / near + 0.75 / (5 far))`` in
+    front of the average camera.
+
+    Args:
+        poses: (n, 4, 4) camera-to-world (OpenGL) of the capture, in its normalised world.
+        near, far: the capture's depth bounds (:class:`~nerf_lab.data.captures.Capture`).
+
+    Returns:
+        (n_frames, 4, 4) float64.
+    """
+    poses = poses.to(torch.float64)
+    centre = average_pose(poses)
+    up = poses[:, :3, 1].sum(0)
+    up = up / up.norm()
+    focus = 1.0 / (0.25 / near + 0.75 / (5.0 * far))
+    offsets = (torch.linalg.inv(centre) @ poses)[:, :3, 3]  # the cameras' centres in the average camera's frame
+    radii = torch.quantile(offsets.abs(), 0.9, dim=0)
+    target = centre[:3, :3] @ torch.tensor([0.0, 0.0, -focus], dtype=torch.float64) + centre[:3, 3]
+    frames = []
+    for theta in torch.linspace(0.0, 2 * math.pi * n_rotations, n_frames + 1, dtype=torch.float64)[:-1]:
+        local = torch.stack([torch.cos(theta), -torch.sin(theta), -torch.sin(theta * z_rate)]) * radii
+        eye = centre[:3, :3] @ local + centre[:3, 3]
+        back = (eye - target) / (eye - target).norm()
+        right = torch.linalg.cross(up, back)
+        right = right / right.norm()
+        c2w = torch.eye(4, dtype=torch.float64)
+        c2w[:3, 0], c2w[:3, 1], c2w[:3, 2], c2w[:3, 3] = right, torch.linalg.cross(back, right), back, eye
+        frames.append(c2w)
+    return torch.stack(frames)
+
+
+def orbit_path(poses: Tensor, n_frames: int = 120, target: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Tensor:
+    """A turntable for a 360° capture (or an object scene): ``n_frames`` cameras evenly spaced in azimuth
+    about ``target`` (z up, as :func:`~nerf_lab.data.captures.normalise_orbit` orients a capture), at the
+    cameras' mean distance and mean elevation, all looking at it, starting at the first camera's azimuth.
+    (n, 4, 4) -> (n_frames, 4, 4) float64."""
+    offsets = poses[:, :3, 3].to(torch.float64) - torch.tensor(target, dtype=torch.float64)
+    distance = offsets.norm(dim=-1)
+    elevation = float(torch.asin((offsets[:, 2] / distance).clamp(-1, 1)).mean())
+    start = float(torch.atan2(offsets[0, 1], offsets[0, 0]))
+    return torch.stack([spherical_pose(start + 2 * math.pi * k / n_frames, elevation, float(distance.mean()), target)
+                        for k in range(n_frames)])

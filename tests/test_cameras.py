@@ -1,5 +1,6 @@
 import math
 
+import pytest
 import torch
 
 from nerf_lab.cameras import focal_from_fov, look_at, orbit_poses, rays_from_pose
@@ -29,3 +30,44 @@ def test_orbit_looks_at_target():
         forward = -pose[:3, 2]  # cameras look down -z
         torch.testing.assert_close(forward, -eye / eye.norm())
         assert math.isclose(math.degrees(math.asin(float(eye[2] / eye.norm()))), 30.0, rel_tol=1e-9)
+
+
+def _forward_rig(n: int = 9):
+    """Cameras on a small grid in the z = 0 plane, all looking down -z (a forward-facing capture)."""
+    import itertools
+
+    from nerf_lab.cameras import look_at
+
+    offsets = list(itertools.product((-0.2, 0.0, 0.2), (-0.1, 0.0, 0.1)))[:n]
+    return torch.stack([look_at(torch.tensor([x, y, 0.0]), torch.tensor([x, y, -10.0]), torch.tensor([0.0, 1.0, 0.0]))
+                        for x, y in offsets])
+
+
+def test_the_spiral_circles_the_average_camera_looking_at_the_focus_depth():
+    from nerf_lab.cameras import average_pose, spiral_path
+
+    rig = _forward_rig()
+    path = spiral_path(rig, near=1.0, far=10.0, n_frames=40)
+    assert path.shape == (40, 4, 4)
+    rotations = path[:, :3, :3]
+    torch.testing.assert_close(rotations.transpose(1, 2) @ rotations, torch.eye(3, dtype=torch.float64).expand(40, 3, 3),
+                               rtol=0, atol=1e-9)
+    focus = 1.0 / (0.25 / 1.0 + 0.75 / 50.0)
+    target = torch.tensor([0.0, 0.0, -focus], dtype=torch.float64)  # the average camera is at the origin, facing -z
+    torch.testing.assert_close(average_pose(rig)[:3, 3], torch.zeros(3, dtype=torch.float64), rtol=0, atol=1e-12)
+    to_target = target - path[:, :3, 3]
+    torch.testing.assert_close(-path[:, :3, 2], to_target / to_target.norm(dim=-1, keepdim=True), rtol=0, atol=1e-9)
+    # within the 90th-percentile offsets of the rig (0.2 across, 0.1 up, 0 in depth): an ellipse in the plane
+    assert float(path[:, 0, 3].abs().max()) == pytest.approx(0.2, abs=1e-6)  # the rig is float32
+    assert float(path[:, 1, 3].abs().max()) <= 0.1 + 1e-6 and float(path[:, 2, 3].abs().max()) < 1e-6
+
+
+def test_the_orbit_keeps_the_cameras_distance_and_elevation():
+    from nerf_lab.cameras import orbit_poses, orbit_path
+
+    cameras = orbit_poses(8, 3.0, elevation_deg=20.0, start_azimuth_deg=30.0)
+    path = orbit_path(cameras, n_frames=12)
+    torch.testing.assert_close(path[:, :3, 3].norm(dim=-1), torch.full((12,), 3.0, dtype=torch.float64), rtol=0, atol=1e-9)
+    torch.testing.assert_close(path[:, 2, 3], torch.full((12,), 3.0 * math.sin(math.radians(20.0)), dtype=torch.float64),
+                               rtol=0, atol=1e-9)
+    torch.testing.assert_close(path[0], cameras[0].double(), rtol=0, atol=1e-9)  # it starts at the first camera

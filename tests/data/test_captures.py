@@ -87,6 +87,17 @@ def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, 
     assert 5.0 < psnr < 60.0
     written = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert written["quality"]["test"]["psnr"] == pytest.approx(psnr)
+    if name in ("llff", "colmap"):  # the render CLI's camera paths on the run: a spiral (forced) and an orbit
+        from nerf_lab.render import main
+
+        kind = "spiral" if name == "llff" else "orbit"
+        out = tmp_path / kind
+        assert main([str(tmp_path / "run"), "--path", kind, "--frames", "3", "--out", str(out)]) == 0
+        summary = json.loads((out / "path.json").read_text())
+        poses = json.loads((out / "poses.json").read_text())
+        assert summary["frames"] == 3 and len(poses["frames"]) == 3 and (out / "path.gif").stat().st_size > 0
+        assert sorted(p.name for p in out.glob("frame_*_rgb.png")) == [f"frame_00{k}_rgb.png" for k in range(3)]
+        assert poses["w"] == 16 and poses["fl_x"] > 0
 
 
 def test_a_capture_dir_that_holds_nothing_readable_is_one_line_naming_it(tmp_path):
