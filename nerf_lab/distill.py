@@ -251,8 +251,16 @@ class Distillation(pl.Callback):
         teacher, datamodule = self.teacher, trainer.datamodule
         teacher.system.to(pl_module.device)
         train = datamodule.train_views
-        poses = novel_poses(train.poses, self.novel_views if self.objective.teacher_novel_rgb else 0,
-                            self.novel_seed, self.novel_jitter_share, self.novel_jitter_deg)
+        n_novel = self.novel_views if self.objective.teacher_novel_rgb else 0
+        capture = getattr(datamodule, "capture", None)
+        if capture is not None and getattr(datamodule, "ndc", None) and n_novel:
+            # a forward-facing capture: its novel views lie on LLFF's spiral inside the cameras' own spread (an
+            # orbit about the origin would look away from the scene)
+            from nerf_lab.cameras import spiral_path
+
+            poses = spiral_path(train.poses, capture.near, capture.far, n_novel).float()
+        else:
+            poses = novel_poses(train.poses, n_novel, self.novel_seed, self.novel_jitter_share, self.novel_jitter_deg)
         if self._targets is not None:  # a restart of the same run: the targets are in memory already
             datamodule.set_teacher_targets(self._targets["train"], self._targets.get("novel"), self.novel_fraction)
             return

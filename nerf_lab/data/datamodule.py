@@ -600,7 +600,12 @@ class NeRFDataModule(pl.LightningDataModule):
         return DataLoader(views, batch_size=None, collate_fn=_unbatched)
 
     def turntable_poses(self, n_frames: int) -> Tensor:
-        """An orbit at the test cameras' mean distance and elevation around the origin. (n_frames, 4, 4)."""
+        """An orbit at the test cameras' mean distance and elevation around the origin; for a forward-facing
+        capture (NDC) LLFF's spiral through its training cameras instead. (n_frames, 4, 4)."""
+        if self.capture is not None and self.ndc:
+            from nerf_lab.cameras import spiral_path
+
+            return spiral_path(self.splits["train"].poses, self.capture.near, self.capture.far, n_frames)
         centres = self.splits["test"].poses[:, :3, 3].double()
         radius = float(centres.norm(dim=-1).mean())
         elevation = float(torch.asin((centres[:, 2] / centres.norm(dim=-1)).clamp(-1, 1)).mean())
