@@ -68,7 +68,8 @@ def run_with_recipe(overrides: list[str], out: Path, scene_cache: Path) -> dict:
 @pytest.fixture(scope="session")
 def simulated_captures(tmp_path_factory) -> dict[str, Path]:
     """The default scene at 16 px (8 train, 1 val, 2 test views), simulated once and written in every
-    layout: ``blender`` (the simulator's own), ``llff``, ``colmap``, ``nerfstudio`` -> its dir."""
+    layout: ``blender`` (the simulator's own), ``llff``, ``colmap``, ``nerfstudio`` -> its dir; and seen
+    forward-facing (``forward_blender``, ``forward_llff``: 10 train views on a 40° arc)."""
     import copy
 
     import yaml
@@ -84,4 +85,9 @@ def simulated_captures(tmp_path_factory) -> dict[str, Path]:
         dirs[name] = Path(write(dirs["blender"], root / name))
         if dirs[name].is_file():  # a writer that returns its json
             dirs[name] = dirs[name].parent
+    # the same scene as a forward-facing capture (LLFF's kind): the cameras on a 40-degree arc facing one way
+    spec["cameras"].update(azimuth_deg=[-110.0, -70.0], elevation_deg=[5.0, 20.0],
+                           views={"train": 10, "val": 1, "test": 2})
+    dirs["forward_blender"] = simulate_scene(spec, root / "forward_blender")
+    dirs["forward_llff"] = Path(capture_writers()["llff"](dirs["forward_blender"], root / "forward_llff"))
     return dirs

@@ -40,6 +40,8 @@ Spec reference (defaults in brackets)::
       views: {train, val, test}    [{train: 100, val: 4, test: 20}]
       radius: float > 0            [4.0]   orbit radius about `target`
       elevation_deg: [lo, hi] | x  [[15, 60]]
+      azimuth_deg: [lo, hi]        [the whole circle]   an arc: the cameras spread evenly over it, facing
+                                   one way (a forward-facing capture, as LLFF's: format=llff)
       camera_angle_x: radians      [0.6911112070083618]   (or fov_deg: degrees, not both)
       resolution: [H, W] | int     [[64, 64]]
       target: [x,y,z]              [[0,0,0]]
@@ -84,7 +86,7 @@ _OBJECT_SHAPE_KEYS = {
     "cylinder": ("radius", "height"),
     "plane": ("size",),
 }
-_CAMERA_KEYS = ("views", "radius", "elevation_deg", "camera_angle_x", "fov_deg", "resolution", "target")
+_CAMERA_KEYS = ("views", "radius", "elevation_deg", "azimuth_deg", "camera_angle_x", "fov_deg", "resolution", "target")
 _MEDIUM_KEYS = {
     "fog": ("type", "density", "color", "bounds", "sphere"),
     "gaussian": ("type", "center", "sigma", "density", "color"),
@@ -272,7 +274,7 @@ def _resolve_cameras(raw: Any) -> dict:
     if isinstance(res, (str, bytes)) or not isinstance(res, Sequence) or len(res) != 2:
         raise _err("cameras.resolution", f"must be an int or [H, W], got {res!r}")
     res = [_number(r, f"cameras.resolution[{k}]", lo=1, integer=True) for k, r in enumerate(res)]
-    return {
+    resolved = {
         "views": views,
         "radius": _number(c.get("radius", 4.0), "cameras.radius", lo=0.0, lo_open=True),
         "elevation_deg": elev,
@@ -280,6 +282,12 @@ def _resolve_cameras(raw: Any) -> dict:
         "resolution": res,
         "target": _vector(c.get("target", [0.0, 0.0, 0.0]), "cameras.target"),
     }
+    if "azimuth_deg" in c:  # only when given: an orbit's resolved spec (and its hash) stays as it was
+        arc = _vector(c["azimuth_deg"], "cameras.azimuth_deg", 2, lo=-360.0, hi=360.0)
+        if not arc[0] < arc[1] <= arc[0] + 360.0:
+            raise _err("cameras.azimuth_deg", f"must be [lo, hi] with lo < hi <= lo + 360, got {arc}")
+        resolved["azimuth_deg"] = arc
+    return resolved
 
 
 def _resolve_medium(raw: Any, i: int) -> dict:

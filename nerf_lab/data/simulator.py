@@ -683,8 +683,8 @@ def render_view(spec: Mapping, c2w: Tensor, key: tuple = ("view", 0), counts: di
 
 
 def camera_poses(spec: Mapping) -> dict[str, Tensor]:
-    """c2w (n, 4, 4) float64 per split: stratified-random elevation, evenly spaced azimuth with a random
-    per-split offset, all seeded from the spec seed. Raises if two cameras (any splits) coincide."""
+    """c2w (n, 4, 4) float64 per split: stratified-random elevation, evenly spaced azimuth (round the circle,
+    or over ``cameras.azimuth_deg``'s arc) with a random per-split offset, all seeded from the spec seed. Raises if two cameras (any splits) coincide."""
     r = _resolved(spec)
     cam = r["cameras"]
     lo, hi = (math.radians(x) for x in cam["elevation_deg"])
@@ -696,7 +696,11 @@ def camera_poses(spec: Mapping) -> dict[str, Tensor]:
         strata = torch.randperm(n, generator=g).to(DT) if n else torch.zeros(0, dtype=DT)
         u = (strata + torch.rand(n, generator=g, dtype=DT)) / max(n, 1)
         elev = lo + (hi - lo) * u
-        az = 2.0 * math.pi * (torch.arange(n, dtype=DT) + offset) / max(n, 1)
+        if "azimuth_deg" in cam:  # an arc: evenly spread over it, each split offset by its own fraction
+            a0, a1 = (math.radians(x) for x in cam["azimuth_deg"])
+            az = a0 + (a1 - a0) * (torch.arange(n, dtype=DT) + offset) / max(n, 1)
+        else:
+            az = 2.0 * math.pi * (torch.arange(n, dtype=DT) + offset) / max(n, 1)
         mats = [spherical_pose(float(a), float(e), cam["radius"], tuple(cam["target"])) for a, e in zip(az, elev)]
         poses[split] = torch.stack(mats) if mats else torch.zeros(0, 4, 4, dtype=DT)
     eyes = torch.cat([p[:, :3, 3] for p in poses.values()])

@@ -104,3 +104,25 @@ def test_a_capture_dir_that_holds_nothing_readable_is_one_line_naming_it(tmp_pat
     for name in READERS:
         with pytest.raises(DatasetFormatError, match=str(tmp_path)):
             _reader(name)(tmp_path)
+
+
+def test_a_forward_facing_capture_is_read_as_one_and_trains_in_ndc_with_the_hash_grid(simulated_captures, tmp_path,
+                                                                                       scene_cache):
+    """The simulator's forward-facing arc written as LLFF: read as ``forward``, the run samples in NDC on
+    [0, 1] with the hash grid and its occupancy grid on NDC's cube, and trains (finite, above the mean
+    colour's PSNR)."""
+    from nerf_lab.data.llff import read_llff
+    from nerf_lab.run import train
+
+    capture = read_llff(simulated_captures["forward_llff"])
+    assert capture.scene_type == "forward"
+    cfg = compose_train(["model=hashgrid", "debug=fast", "data=llff", f"data.root={simulated_captures['forward_llff']}",
+                         "trainer.max_steps=60", "data.batch_size=256", "model.micro_batch=256",
+                         "system.lpips_nets=[]", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
+    metrics, built = train(cfg)
+    assert metrics["status"] == "ok"
+    recipe = metrics["config"]
+    assert recipe["data"]["ndc"]["width"] == 16 and (recipe["data"]["near"], recipe["data"]["far"]) == (0.0, 1.0)
+    assert recipe["model"]["aabb"] == [-1.0, -1.0, -1.0, 1.0, 1.0, 1.0] and not recipe["data"]["contraction"]
+    assert built["system"].sampling.ndc is not None
+    assert 8.0 < metrics["quality"]["test"]["psnr"] < 60.0
