@@ -86,7 +86,7 @@ def simulated_captures(tmp_path_factory) -> dict[str, Path]:
         if dirs[name].is_file():  # a writer that returns its json
             dirs[name] = dirs[name].parent
     # the same scene as a forward-facing capture (LLFF's kind): the cameras on a 40-degree arc facing one way
-    spec["cameras"].update(azimuth_deg=[-110.0, -70.0], elevation_deg=[5.0, 20.0],
+    spec["cameras"].update(azimuth_deg=[10.0, 50.0], elevation_deg=[5.0, 20.0],
                            views={"train": 10, "val": 1, "test": 2})
     dirs["forward_blender"] = simulate_scene(spec, root / "forward_blender")
     dirs["forward_llff"] = Path(capture_writers()["llff"](dirs["forward_blender"], root / "forward_llff"))
