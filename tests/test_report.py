@@ -250,6 +250,33 @@ def test_a_setting_run_apart_with_its_own_override_is_its_own_column(tmp_path):
         ("hashgrid", 0), ("hashgrid,max_resolution=64", 0), ("hashgrid,max_resolution=64", 1), ("mlp", 0)]
 
 
+def test_one_setting_from_sweeps_with_other_seed_counts_and_root_spellings_is_one_column(tmp_path):
+    """loss=mse from a sweep run with seeds=3 in one dir and data.root relative, and from one with seed=1,2
+    launched elsewhere with the same dir absolute: one column of three seeds (seeds and seed say how the
+    sweep ran, the root names one dir); another loss stays its own column."""
+    from omegaconf import OmegaConf
+
+    from nerf_lab.report import Run, by_experiment
+
+    data = tmp_path / "data" / "mic"
+    data.mkdir(parents=True)
+
+    def run(sweep: str, seed: int, cwd: Path, root: str, extra: list[str], loss: str = "mse") -> Run:
+        run_dir = tmp_path / sweep / f"{loss}_s{seed}"
+        (run_dir / ".hydra").mkdir(parents=True)
+        OmegaConf.save(OmegaConf.create({"hydra": {"runtime": {"cwd": str(cwd)}}}), run_dir / ".hydra" / "hydra.yaml")
+        return Run(run_dir, "loss_zoo", loss, seed, 0, {"status": "ok"},
+                   ["experiment=loss_zoo", "data=blender", f"data.root={root}", f"loss={loss}", *extra], ["loss"])
+
+    here, elsewhere = tmp_path / "main", tmp_path / "copy"
+    runs = [run("first", 0, here, "../data/mic", ["seeds=3"]),
+            run("second", 1, elsewhere, str(data), ["seed=1"]), run("second", 2, elsewhere, str(data), ["seed=2"]),
+            run("first", 0, here, "../data/mic", ["seeds=3"], loss="huber")]
+    (_, group), = by_experiment(runs).values()
+    assert sorted({r.setting for r in group}) == ["huber", "mse"]
+    assert sorted(r.seed for r in group if r.setting == "mse") == [0, 1, 2]
+
+
 def test_a_collapsed_run_is_marked_with_its_restarts(tmp_path):
     from nerf_lab.report import Run, build_table
     from nerf_lab.report.tables import csv_text, markdown

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -160,6 +161,28 @@ def by_experiment(runs: list[Run]) -> dict[str, tuple[str, list[Run]]]:
     return named
 
 
+#: Overrides that say how a sweep ran its settings, not what a setting is: the seed, and how many seeds.
+SWEEP_ONLY_KEYS = ("seed", "seeds")
+#: Overrides whose value is a path: two spellings of one dir (relative to where the sweep ran, or absolute)
+#: are one setting.
+PATH_KEYS = ("data.root",)
+
+
+def _canonical(run: Run, override: str) -> str:
+    """``override`` as the setting it names: a path key's value resolved against the dir the run was
+    launched from (Hydra's ``runtime.cwd``), so that ``data.root=../data/mic`` and ``data.root=/x/data/mic``
+    of one dir compare equal."""
+    key, value = override.split("=", 1)
+    if key.lstrip("+~") not in PATH_KEYS:
+        return override
+    hydra_file = run.dir / ".hydra" / "hydra.yaml"
+    cwd = None
+    if hydra_file.is_file():
+        cwd = OmegaConf.select(OmegaConf.load(hydra_file), "hydra.runtime.cwd", default=None)
+    path = Path(value) if Path(value).is_absolute() or cwd is None else Path(cwd) / value
+    return f"{key}={os.path.normpath(path)}"
+
+
 def distinguishing_settings(group: list[Run]) -> list[str]:
     """Each run's setting within its table: where the runs came from more than one sweep, its overrides that
     not every run of the table shares, seed excluded, sorted (so that one setting from two sweeps, ``seed=1``
@@ -168,7 +191,8 @@ def distinguishing_settings(group: list[Run]) -> list[str]:
         return [r.setting for r in group]
 
     def parts(run: Run) -> list[str]:
-        return sorted(o for o in run.overrides if "=" in o and o.split("=", 1)[0].lstrip("+~") != "seed")
+        return sorted(_canonical(run, o) for o in run.overrides
+                      if "=" in o and o.split("=", 1)[0].lstrip("+~") not in SWEEP_ONLY_KEYS)
 
     common = set(parts(group[0])).intersection(*(set(parts(r)) for r in group[1:]))
     return [",".join(p for p in parts(r) if p not in common) or r.setting for r in group]

@@ -6,6 +6,7 @@ import json
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from nerf_lab.data.blender import DatasetFormatError, load_split
 from nerf_lab.data.captures import apply_to_poses, capture_settings, load_capture_split
@@ -81,6 +82,8 @@ def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, 
     cfg = compose_train([*TINY, f"data={data}", f"data.root={simulated_captures[name]}", "trainer.max_steps=40",
                          "data.val_views=1", "data.test_views=2", f"paths.cache_dir={scene_cache}", "system.lpips_nets=[]",
                          *(["data.resolution=16"] if name == "blender" else [])], tmp_path / "run")
+    (tmp_path / "run" / ".hydra").mkdir(parents=True)
+    OmegaConf.save(cfg, tmp_path / "run" / ".hydra" / "config.yaml")  # the recipe train.py writes: the render CLI reads it
     metrics, _ = train(cfg)
     assert metrics["status"] == "ok"
     psnr = metrics["quality"]["test"]["psnr"]
