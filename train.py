@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import sys
+from pathlib import Path
+
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
@@ -31,4 +34,8 @@ def main(cfg: DictConfig) -> float | None:
 
 
 if __name__ == "__main__":
+    from nerf_lab.cli import check_group_choices, exit_on_user_error
+
+    with exit_on_user_error():  # loss=l1: one line before Hydra's several-line message
+        check_group_choices(sys.argv[1:], Path(__file__).resolve().parent / "conf")
     main()

@@ -1,14 +1,17 @@
 """Shared command-line behaviour: a user's mistake is one line on stderr and exit status 2 (an unwritable run
-dir too, checked by a Hydra callback before Hydra creates it); a run that stopped itself (non-finite steps) or a
-full disk one line and status 1; SIGTERM status 143 after the interrupt checkpoint."""
+dir too, checked by a Hydra callback before Hydra creates it, and an unknown group option, checked against
+``conf/<group>/`` before Hydra starts); a run that stopped itself (non-finite steps) or a full disk one line and
+status 1; SIGTERM status 143 after the interrupt checkpoint."""
 
 from __future__ import annotations
 
 import errno
+import re
 import signal
 import sys
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from pathlib import Path
 
 from hydra.experimental.callback import Callback
 
@@ -39,6 +42,48 @@ def storage_error(err: BaseException) -> OSError | None:
             return seen
         seen = seen.__cause__ or seen.__context__
     return None
+
+
+#: Hydra's flags whose value is the next argument (``-cn train``), not an override.
+_FLAGS_WITH_VALUE = {"-cn", "--config-name", "-c", "--cfg", "-p", "--package", "-sc", "--shell-completion",
+                     "--experimental-rerun"}
+#: Flags (and an override) that make Hydra look for configs elsewhere too: then the choices are not all in conf/.
+_OTHER_CONFIG_DIRS = ("-cp", "--config-path", "-cd", "--config-dir", "hydra.searchpath")
+_PLAIN_KEY = re.compile(r"[A-Za-z_]\w*")
+_PLAIN_CHOICE = re.compile(r"[\w.\-]+(/[\w.\-]+)*")
+
+
+def check_group_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
+    """Every ``group=option`` on a command line (``loss=l1``; a sweep's ``loss=mse,l1`` too) must name a file
+    ``conf_dir/<group>/<option>.yaml``: a :class:`~nerf_lab.errors.UserInputError` naming the group, the bad
+    choice and the available ones (Hydra's own message is several lines with its search path). Left to Hydra:
+    ``+group=``, ``~group``, ``group/subgroup=``, ``key@package=``, dotted keys, sweep functions
+    (``choice(...)``), ``null``, and everything once ``--config-dir``/``--config-path``/``hydra.searchpath``
+    add other config dirs; ``hydra`` is Hydra's own group."""
+    from nerf_lab.errors import UserInputError
+
+    args = list(argv)
+    if any(a.split("=", 1)[0].lstrip("+~") in _OTHER_CONFIG_DIRS for a in args):
+        return
+    conf_dir = Path(conf_dir)
+    problems, after_flag = [], False
+    for arg in args:
+        if after_flag or arg.startswith("-"):
+            after_flag = not after_flag and arg in _FLAGS_WITH_VALUE
+            continue
+        key, eq, value = arg.partition("=")
+        group = conf_dir / key
+        if not eq or key == "hydra" or not _PLAIN_KEY.fullmatch(key) or not group.is_dir():
+            continue
+        choices = value.split(",")
+        if not all(_PLAIN_CHOICE.fullmatch(c) for c in choices):
+            continue
+        for choice in choices:
+            if choice != "null" and not any((group / f"{choice}{ext}").is_file() for ext in (".yaml", ".yml")):
+                options = sorted({p.stem for p in group.iterdir() if p.suffix in (".yaml", ".yml")})
+                problems.append(f"{key}={choice}: expected one of {', '.join(options)} ({conf_dir.name}/{key}/)")
+    if problems:
+        raise UserInputError("; ".join(problems))
 
 
 class RunDirCheck(Callback):

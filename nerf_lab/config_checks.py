@@ -130,6 +130,73 @@ def _box(value: Any) -> str | None:
     return None
 
 
+def _colour(value: Any) -> str | None:
+    """An RGB colour: 3 numbers in [0, 1]."""
+    values = list(value) if isinstance(value, (list, tuple, ListConfig)) else None
+    if values is None or len(values) != 3 or not all(_is_number(v) and 0 <= v <= 1 for v in values):
+        return "[r, g, b], 3 numbers in [0, 1]"
+    return None
+
+
+def _target_name(node: Any) -> str:
+    """The class name of a config node's ``_target_`` (``HuberLoss``), or ''."""
+    return str(node.get("_target_") or "").rsplit(".", 1)[-1] if isinstance(node, DictConfig) else ""
+
+
+def _check_loss(problems: _Problems, key: str) -> None:
+    """The arguments of the loss at ``key`` (``system.loss``, named ``loss.*`` as the user sets them)."""
+    target = _target_name(OmegaConf.select(problems.cfg, key))
+    if target == "HuberLoss":
+        problems.check(f"{key}.delta", _positive_number)
+    elif target == "SSIMLoss":
+        window = problems.check(f"{key}.window", lambda v: None if _is_whole(v) and v >= 1 and v % 2 == 1
+                                else "an odd whole number >= 1")
+        problems.check(f"{key}.sigma", _positive_number)
+        problems.check(f"{key}.mse_weight", lambda v: None if _is_number(v) and 0 <= v <= 1 else "a number in [0, 1]")
+        patch = OmegaConf.select(problems.cfg, "data.patch_size", default=None)
+        if OmegaConf.select(problems.cfg, "data.batch_mode", default=None) == "patches" and _is_whole(window) \
+                and _is_whole(patch) and patch >= 1 and window > patch:
+            problems.add(f"{key}.window", window, f"at most {source_key(problems.cfg, 'data.patch_size')}={patch}",
+                         "the SSIM window lies inside a patch")
+
+
+def _check_field(problems: _Problems, field: str) -> None:
+    """The arguments of the field at ``field`` (``system.coarse_field``, named ``model.field.*`` etc.) that
+    its constructor would refuse: NeRFField's and HashGridField's."""
+    node = OmegaConf.select(problems.cfg, field)
+    for size in ("width", "depth"):
+        problems.check(f"{field}.{size}", _whole_at_least(1))
+    for freqs in ("pos_freqs", "dir_freqs"):
+        problems.check(f"{field}.{freqs}", _whole_at_least(0))
+    problems.check(f"{field}.density_activation",
+                   lambda v: None if v in ("relu", "softplus") else "'relu' or 'softplus'")
+    depth = OmegaConf.select(problems.cfg, f"{field}.depth", default=None)
+    if _is_whole(depth) and depth >= 1:
+        problems.check(f"{field}.skips", lambda v: None if isinstance(v, (list, tuple, ListConfig))
+                       and all(_is_whole(s) and 0 < s < depth for s in v)
+                       else f"a list of layers in 1..{depth - 1} (depth {depth})" if depth > 1
+                       else "[] (a field of depth 1 has no layer to feed the position again)")
+    if "log2_table_size" in node:  # the hash grid (nerf_lab.hashgrid)
+        from nerf_lab.hashgrid import METHODS
+
+        problems.check(f"{field}.aabb", _box)
+        problems.check(f"{field}.n_levels", _whole_at_least(1))
+        problems.check(f"{field}.n_features", _whole_at_least(1))
+        problems.check(f"{field}.log2_table_size",
+                       lambda v: None if _is_whole(v) and 1 <= v <= 30 else "a whole number in 1..30")
+        base = problems.check(f"{field}.base_resolution", _whole_at_least(1))
+        if _is_whole(base) and base >= 1:
+            problems.check(f"{field}.max_resolution", lambda v: None if _is_whole(v) and v >= base else
+                           f"a whole number >= {source_key(problems.cfg, f'{field}.base_resolution')}={base}")
+        problems.check(f"{field}.method", lambda v: None if v in METHODS else " or ".join(map(repr, METHODS)))
+        for key in ("color_layers", "color_width"):
+            problems.check(f"{field}.{key}", _whole_at_least(1))
+        geo = problems.check(f"{field}.geo_features", _whole_at_least(0))
+        if geo == 0 and OmegaConf.select(problems.cfg, f"{field}.use_viewdirs", default=True) is False:
+            problems.add(f"{field}.geo_features", geo, "a whole number >= 1 while use_viewdirs is false",
+                         "the colour needs geometry features or the view direction")
+
+
 def check_values(cfg: DictConfig) -> None:
     """Every config value this module knows a range for; all bad ones in one :class:`UserInputError`."""
     problems = _Problems(cfg)
@@ -147,8 +214,7 @@ def check_values(cfg: DictConfig) -> None:
                    if has_fine else "")
     for field in ("system.coarse_field", "system.fine_field"):
         if isinstance(OmegaConf.select(cfg, field), DictConfig):
-            for size in ("width", "depth"):
-                problems.check(f"{field}.{size}", _whole_at_least(1))
+            _check_field(problems, field)
     problems.check("system.micro_batch", _whole_at_least(1))
     # the scene box (an occupancy grid's, a hash grid's) and the occupancy grid
     problems.check("model.aabb", _box)
@@ -157,21 +223,23 @@ def check_values(cfg: DictConfig) -> None:
             problems.check(f"system.occupancy_grid.{key}", _whole_at_least(1))
         problems.check("system.occupancy_grid.decay", lambda v: None if _is_number(v) and 0 < v <= 1 else "in (0, 1]")
         problems.check("system.occupancy_grid.threshold", _positive_number)
-    for field in ("system.coarse_field", "system.fine_field"):
-        if isinstance(OmegaConf.select(cfg, field), DictConfig) and "log2_table_size" in OmegaConf.select(cfg, field):
-            problems.check(f"{field}.n_levels", _whole_at_least(1))
-            problems.check(f"{field}.n_features", _whole_at_least(1))
-            problems.check(f"{field}.log2_table_size",
-                           lambda v: None if _is_whole(v) and 1 <= v <= 30 else "a whole number in 1..30")
     if OmegaConf.select(cfg, "system.render_chunk") != "auto":
         problems.check("system.render_chunk", _whole_at_least(1))
     problems.check("optimizer.lr", _positive_number)
+    # the losses' arguments (what their constructors refuse)
+    for loss in ("system.loss", "system.startup_loss"):
+        _check_loss(problems, loss)
 
     # the data
     problems.check("data.batch_size", _whole_at_least(1))
     problems.check("data.resolution", lambda v: None if v is None or (_is_whole(v) and v >= 1)
                    else "null (the data's own size) or a whole number of pixels >= 1")
     problems.check("data.batch_mode", lambda v: None if v in ("rays", "patches") else "'rays' or 'patches'")
+    # auto is filled in before the check (derive_settings): from the scene, or black for a real capture
+    auto = "auto or " if OmegaConf.select(cfg, "data.scene", default=None) or OmegaConf.select(cfg, "data.reader", default=None) else ""
+    problems.check("data.background", lambda v: None if v == "auto" or _colour(v) is None else auto + _colour(v))
+    problems.check("system.background", lambda v: None if v is None or _colour(v) is None
+                   else f"null (black) or {_colour(v)}")
     if OmegaConf.select(cfg, "data.batch_mode") == "patches":
         problems.check("data.patch_size", _whole_at_least(1))
         problems.check("data.n_patches", _whole_at_least(1))

@@ -9,6 +9,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nerf_lab.encoding import FrequencyEncoding
+from nerf_lab.errors import UserInputError
 from nerf_lab.fused import linear_relu
 
 
@@ -43,11 +44,11 @@ class NeRFField(nn.Module):
     ) -> None:
         super().__init__()
         if depth < 1 or width < 1:
-            raise ValueError(f"depth and width must be >= 1, got depth={depth}, width={width}")
+            raise UserInputError(f"depth and width must be >= 1, got depth={depth}, width={width}")
         if any(not 0 < s < depth for s in skips):
-            raise ValueError(f"skips must lie in 1..{depth - 1}, got {list(skips)}")
+            raise UserInputError(f"skips must lie in 1..{depth - 1}, got {list(skips)}")
         if density_activation not in ("relu", "softplus"):
-            raise ValueError(f"density_activation must be 'relu' or 'softplus', got {density_activation!r}")
+            raise UserInputError(f"density_activation must be 'relu' or 'softplus', got {density_activation!r}")
         self.skips = frozenset(skips)
         self.use_viewdirs = use_viewdirs
         self.density_activation = density_activation
@@ -198,8 +199,8 @@ class HashGridField(nn.Module):
 
         aabb = checked_box(aabb)
         if width < 1 or geo_features < 0 or color_layers < 1 or color_width < 1:
-            raise ValueError(f"need width, color_width, color_layers >= 1 and geo_features >= 0, got {width}, "
-                             f"{color_width}, {color_layers}, {geo_features}")
+            raise UserInputError(f"need width, color_width, color_layers >= 1 and geo_features >= 0, got {width}, "
+                                 f"{color_width}, {color_layers}, {geo_features}")
         self.register_buffer("aabb", torch.tensor(aabb, dtype=torch.float32), persistent=False)
         self.encoding = HashEncoding(n_levels, n_features, log2_table_size, base_resolution, max_resolution, method,
                                      compile=compile)
@@ -211,7 +212,7 @@ class HashGridField(nn.Module):
         self.color_geo = nn.Linear(geo_features, color_width) if geo_features else None
         self.color_dir = nn.Linear(16, color_width, bias=self.color_geo is None) if use_viewdirs else None
         if self.color_geo is None and self.color_dir is None:
-            raise ValueError("HashGridField: with geo_features=0 the colour needs use_viewdirs")
+            raise UserInputError("HashGridField: with geo_features=0 the colour needs use_viewdirs")
         self.color_hidden = nn.ModuleList([nn.Linear(color_width, color_width) for _ in range(color_layers - 1)])
         self.rgb_head = nn.Linear(color_width, 3)
 

@@ -23,6 +23,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from nerf_lab.errors import UserInputError
+
 #: Instant-NGP's hashing primes, one per dimension (the first is 1 for memory coherence).
 PRIMES = (1, 2654435761, 805459861)
 METHODS = ("index_select", "embedding_bag")
@@ -32,8 +34,8 @@ def level_resolutions(n_levels: int, base_resolution: int, max_resolution: int) 
     """Grid resolution of each level: floor(N_min · b^l) with the growth factor b that reaches N_max at the
     last level (paper eq. 3). One level has N_min."""
     if n_levels < 1 or base_resolution < 1 or max_resolution < base_resolution:
-        raise ValueError(f"need n_levels >= 1 and 1 <= base_resolution <= max_resolution, got "
-                         f"{n_levels}, {base_resolution}, {max_resolution}")
+        raise UserInputError(f"need n_levels >= 1 and 1 <= base_resolution <= max_resolution, got "
+                             f"{n_levels}, {base_resolution}, {max_resolution}")
     if n_levels == 1:
         return [base_resolution]
     growth = math.exp((math.log(max_resolution) - math.log(base_resolution)) / (n_levels - 1))
@@ -133,9 +135,9 @@ class HashEncoding(nn.Module):
                  compile: bool = False) -> None:
         super().__init__()
         if n_features < 1 or not 1 <= log2_table_size <= 30:
-            raise ValueError(f"need n_features >= 1 and 1 <= log2_table_size <= 30, got {n_features}, {log2_table_size}")
+            raise UserInputError(f"need n_features >= 1 and 1 <= log2_table_size <= 30, got {n_features}, {log2_table_size}")
         if method not in METHODS:
-            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+            raise UserInputError(f"method must be one of {METHODS}, got {method!r}")
         self.resolutions = level_resolutions(n_levels, base_resolution, max_resolution)
         self.sizes = level_sizes(self.resolutions, 2**log2_table_size)
         self.n_features, self.method, self.compile = n_features, method, bool(compile)

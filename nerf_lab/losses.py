@@ -17,6 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from nerf_lab.errors import UserInputError
+
 
 class PhotometricLoss(nn.Module):
     """Base: the residual losses work on ray and patch batches alike."""
@@ -39,7 +41,7 @@ class HuberLoss(PhotometricLoss):
     def __init__(self, delta: float = 0.1) -> None:
         super().__init__()
         if delta <= 0:
-            raise ValueError(f"loss.delta must be > 0, got {delta}")
+            raise UserInputError(f"loss.delta must be > 0, got {delta}")
         self.delta = float(delta)
 
     def forward(self, pred: Tensor, target: Tensor, patch_size: int | None = None) -> Tensor:
@@ -98,9 +100,11 @@ class SSIMLoss(PhotometricLoss):
     def __init__(self, window: int = 11, sigma: float = 1.5, mse_weight: float = 0.0) -> None:
         super().__init__()
         if window < 1 or window % 2 == 0:
-            raise ValueError(f"loss.window must be an odd positive size, got {window}")
+            raise UserInputError(f"loss.window must be an odd positive size, got {window}")
+        if not sigma > 0:
+            raise UserInputError(f"loss.sigma must be > 0, got {sigma}")
         if not 0.0 <= mse_weight <= 1.0:
-            raise ValueError(f"loss.mse_weight must be in [0, 1], got {mse_weight}")
+            raise UserInputError(f"loss.mse_weight must be in [0, 1], got {mse_weight}")
         self.window, self.sigma, self.mse_weight = int(window), float(sigma), float(mse_weight)
 
     def forward(self, pred: Tensor, target: Tensor, patch_size: int | None = None) -> Tensor:

@@ -161,22 +161,25 @@ def main(argv: list[str] | None = None) -> int:
         meta = read_transforms(args.poses)  # a bad poses file fails before the run is loaded
         system, cfg, ckpt = load_system(args.run, args.checkpoint)
         run_dir = Path(cfg.paths.output_dir)
-        width = args.width or meta.get("w") or _training_width(run_dir)
+        width = args.width or meta.get("w") or _training_width(run_dir)  # None: an interrupted run, no size
         height = args.height or meta.get("h") or width
         out = args.out or run_dir / "novel_views" / Path(args.poses).stem
         precision = str(cfg.trainer.get("precision") or "32") if args.precision == "run" else "32"
-        with torch.no_grad():
-            written = render_poses(system, args.poses, out, int(width), int(height), precision)
+        with torch.no_grad():  # an unknown size is render_poses's one-line error
+            written = render_poses(system, args.poses, out, width and int(width), height and int(height), precision)
     print(f"wrote {len(written)} views ({width}x{height}, rgb + depth, precision {precision}) to {out}")
     return 0
 
 
 def _training_width(run_dir: str | Path) -> int | None:
+    """The run's test width from its metrics.json; None where it has none (an interrupted or failed run)."""
     metrics = Path(run_dir) / "metrics.json"
-    if metrics.is_file():
-        width = json.loads(metrics.read_text()).get("image_size", [None, None])[1]
-        if width:
-            return int(width)
+    try:
+        size = json.loads(metrics.read_text()).get("image_size") if metrics.is_file() else None
+    except (OSError, ValueError, AttributeError):  # unreadable, not JSON, not an object
+        return None
+    if isinstance(size, list) and len(size) == 2 and isinstance(size[1], int) and size[1] >= 1:
+        return size[1]
     return None
 
 

@@ -112,6 +112,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(__doc__.strip())
         print("\nlibrary scenes:", ", ".join(library_scenes()))
         return 0
+    from nerf_lab.cli import check_group_choices
+    from nerf_lab.errors import UserInputError
+
+    try:
+        check_group_choices(argv, CONF_DIR)  # scene=nosuch: one line, not Hydra's several
+    except UserInputError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     cfg = compose(argv)
     if cfg.contact_sheet:
         t0 = time.perf_counter()

@@ -57,14 +57,51 @@ def nothing_built(monkeypatch):
 
 # ------------------------------------------------------------------------------------------ config values
 
-def test_an_unknown_group_option_is_hydras_error_listing_the_choices(tmp_path, scene_cache):
-    done = cli(["train.py", "model=nosuch", f"hydra.run.dir={tmp_path / 'r'}"], ROOT, scene_cache)
-    assert done.returncode != 0
-    assert "Could not find 'model/nosuch'" in done.stderr
-    for choice in sorted(p.stem for p in (CONF_DIR / "model").glob("*.yaml")):
-        assert f"\t{choice}\n" in done.stderr
-    assert "Traceback" not in done.stderr
-    assert not (tmp_path / "r").exists()
+def choices_of(group: str) -> str:
+    return ", ".join(sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml")))
+
+
+UNKNOWN_GROUP_OPTIONS = [
+    (["loss=l1"], "loss=l1: expected one of huber, log_cosh, mse, ssim (conf/loss/)"),
+    (["experiment=nosuch"], f"experiment=nosuch: expected one of {choices_of('experiment')} (conf/experiment/)"),
+    (["model=nosuch", "data.root=a.b"], f"model=nosuch: expected one of {choices_of('model')} (conf/model/)"),
+    # a sweep: the bad choice among good ones; every bad group in the one line
+    (["-m", "loss=mse,l1", "scheduler=nosuch"], "loss=l1: expected one of huber, log_cosh, mse, ssim (conf/loss/); "
+     f"scheduler=nosuch: expected one of {choices_of('scheduler')} (conf/scheduler/)"),
+]
+
+
+@pytest.mark.parametrize(("args", "message"), UNKNOWN_GROUP_OPTIONS, ids=[" ".join(a) for a, _ in UNKNOWN_GROUP_OPTIONS])
+def test_an_unknown_group_option_is_one_line_listing_the_choices(args, message, tmp_path, scene_cache):
+    done = cli(["train.py", *args, f"hydra.run.dir={tmp_path / 'r'}", f"hydra.sweep.dir={tmp_path / 's'}"],
+               ROOT, scene_cache)
+    assert done.returncode == 2, done.stderr[-3000:]
+    assert done.stderr == f"error: {message}\n"  # one line, no traceback, not Hydra's search path
+    assert not (tmp_path / "r").exists() and not (tmp_path / "s").exists()
+
+
+def test_simulate_with_an_unknown_scene_is_one_line(tmp_path, scene_cache):
+    done = cli(["-m", "nerf_lab.simulate", "scene=nosuch", f"out={tmp_path / 'out'}"], ROOT, scene_cache)
+    assert done.returncode == 2, done.stderr[-3000:]
+    assert done.stderr == f"error: scene=nosuch: expected one of {choices_of('scene')} (conf/scene/)\n"
+    assert not (tmp_path / "out").exists()
+
+
+def test_only_plain_group_choices_are_checked_before_hydra():
+    from nerf_lab.cli import check_group_choices
+
+    passed = [["loss=huber", "experiment=quick", "contrast_case=gain0.3", "budget_setting=fast,hashgrid"],
+              ["+loss=l1"], ["++loss=l1"], ["~loss"], ["~loss=l1"], ["hydra/launcher=nosuch"], ["loss@system.x=l1"],
+              ["data.root=/a/b.c", "model.field.width=8", "seed=3"], ["loss=choice(mse,l1)"], ["loss='l1'"],
+              ["experiment=null"], ["loss="], ["hydra=nosuch"],
+              ["-cn", "loss=l1"], ["--cfg", "job", "model=small"],  # a flag's value is not an override
+              ["-cd", "/elsewhere", "loss=l1"], ["--config-dir=/elsewhere", "loss=l1"],
+              ["hydra.searchpath=[file:///x]", "loss=l1"]]  # other config dirs: left to Hydra
+    for argv in passed:
+        check_group_choices(argv, CONF_DIR)
+    for argv in (["loss=l1"], ["-m", "loss=l1,mse"], ["--cfg", "job", "loss=l1"], ["-m", "seed=0", "loss=l1"]):
+        with pytest.raises(UserInputError, match=r"^loss=l1: expected one of huber, log_cosh, mse, ssim \(conf/loss/\)$"):
+            check_group_choices(argv, CONF_DIR)
 
 
 BAD_VALUES = [
@@ -101,6 +138,44 @@ BAD_VALUES = [
      "system.occupancy_grid.resolution=0: expected a whole number >= 1"),
     (["model.occupancy=true", "system.occupancy_grid.decay=1.5"], "system.occupancy_grid.decay=1.5: expected in (0, 1]"),
     (["model=hashgrid", "model.field.log2_table_size=40"], "model.field.log2_table_size=40: expected a whole number in 1..30"),
+    # what the losses' constructors refuse
+    (["loss=huber", "loss.delta=0"], "loss.delta=0: expected a finite number > 0"),
+    (["loss=huber", "loss.delta=-0.5"], "loss.delta=-0.5: expected a finite number > 0"),
+    (["loss=ssim", "loss.window=4"], "loss.window=4: expected an odd whole number >= 1"),
+    (["loss=ssim", "loss.window=0"], "loss.window=0: expected an odd whole number >= 1"),
+    (["loss=ssim", "loss.window=21"], "loss.window=21: expected at most data.patch_size=16 (the SSIM window lies inside a patch)"),
+    (["loss=ssim", "loss.sigma=0"], "loss.sigma=0: expected a finite number > 0"),
+    (["loss=ssim", "loss.mse_weight=1.5"], "loss.mse_weight=1.5: expected a number in [0, 1]"),
+    (["loss=ssim", "loss.mse_weight=-0.1"], "loss.mse_weight=-0.1: expected a number in [0, 1]"),
+    # what NeRFField refuses (model=small: depth 2)
+    (["model.field.skips=[2]"], "model.field.skips=[2]: expected a list of layers in 1..1 (depth 2)"),
+    (["model.field.skips=[0]"], "model.field.skips=[0]: expected a list of layers in 1..1 (depth 2)"),
+    (["model=fast", "model.coarse_field.skips=[2]"], "model.coarse_field.skips=[2]: expected a list of layers in 1..1"),
+    (["model.field.depth=1", "model.field.skips=[1]"], "model.field.skips=[1]: expected [] (a field of depth 1 has no layer"),
+    (["model.field.density_activation=tanh"], "model.field.density_activation='tanh': expected 'relu' or 'softplus'"),
+    (["model.field.pos_freqs=-1"], "model.field.pos_freqs=-1: expected a whole number >= 0"),
+    # what the hash-grid field and its encoding refuse
+    (["model=hashgrid", "model.field.n_levels=0"], "model.field.n_levels=0: expected a whole number >= 1"),
+    (["model=hashgrid", "model.field.n_features=0"], "model.field.n_features=0: expected a whole number >= 1"),
+    (["model=hashgrid", "model.field.base_resolution=0"], "model.field.base_resolution=0: expected a whole number >= 1"),
+    (["model=hashgrid", "model.field.max_resolution=8"],
+     "model.field.max_resolution=8: expected a whole number >= model.field.base_resolution=16"),
+    (["model=hashgrid", "model.field.method=gather"], "model.field.method='gather': expected 'index_select' or 'embedding_bag'"),
+    (["model=hashgrid", "model.field.width=0"], "model.field.width=0: expected a whole number >= 1"),
+    (["model=hashgrid", "model.field.geo_features=-1"], "model.field.geo_features=-1: expected a whole number >= 0"),
+    (["model=hashgrid", "model.field.color_layers=0"], "model.field.color_layers=0: expected a whole number >= 1"),
+    (["model=hashgrid", "model.field.color_width=0"], "model.field.color_width=0: expected a whole number >= 1"),
+    (["model=hashgrid", "model.field.geo_features=0", "model.field.use_viewdirs=false"],
+     "model.field.geo_features=0: expected a whole number >= 1 while use_viewdirs is false (the colour needs"),
+    # the background colour
+    (["data.background=[2,0,0]"], "data.background=[2, 0, 0]: expected auto or [r, g, b], 3 numbers in [0, 1]"),
+    (["data.background=[1,1]"], "data.background=[1, 1]: expected auto or [r, g, b], 3 numbers in [0, 1]"),
+    (["data.background=[0,0,0,1]"], "data.background=[0, 0, 0, 1]: expected auto or [r, g, b], 3 numbers in [0, 1]"),
+    (["data.background=white"], "data.background='white': expected auto or [r, g, b], 3 numbers in [0, 1]"),
+    (["data.background=null"], "data.background=None: expected auto or [r, g, b], 3 numbers in [0, 1]"),
+    (["data=blender", "data.root=/some/scene", "data.background=[1,1,-0.5]"],  # no auto for a Blender dir
+     "data.background=[1, 1, -0.5]: expected [r, g, b], 3 numbers in [0, 1]"),
+    (["system.background=[0,0,1.5]"], "system.background=[0, 0, 1.5]: expected null (black) or [r, g, b], 3 numbers"),
 ]
 
 
@@ -128,6 +203,50 @@ def test_legal_edge_values_pass(tmp_path):
     # no step limit while a time budget ends the run and the lr schedule does not count steps
     check_values(tiny(tmp_path, "trainer.max_steps=-1", "trainer.max_time=00:00:01:00", "scheduler=constant"))
     check_values(tiny(tmp_path, "data.near=0.0", "model.n_coarse=1", "data.batch_size=1"))
+    # the edges of the losses', the fields' and the background's ranges
+    check_values(tiny(tmp_path, "loss=huber", "loss.delta=0.001"))
+    check_values(tiny(tmp_path, "loss=ssim", "loss.window=1", "loss.mse_weight=1.0", "loss.sigma=0.5"))
+    check_values(tiny(tmp_path, "loss=ssim", "loss.window=15", "data.patch_size=15"))
+    check_values(tiny(tmp_path, "model.field.skips=[1]", "model.field.pos_freqs=0", "model.field.dir_freqs=0"))
+    check_values(tiny(tmp_path, "model.field.depth=1", "model.field.skips=[]"))
+    check_values(tiny(tmp_path, "data.background=[0,0.5,1]"))
+    check_values(tiny(tmp_path, "system.background=null"))  # black
+    check_values(tiny(tmp_path, "model=hashgrid", "model.field.geo_features=0", "model.field.use_viewdirs=true",
+                      "model.field.max_resolution=16", "model.field.method=embedding_bag"))
+
+
+def test_the_constructors_refuse_bad_arguments_as_user_errors():
+    """A bad argument that reaches a loss or field by another path than the checked config (a library
+    call, a run's recipe) is still a UserInputError: one line on the command line, not Hydra's traceback."""
+    from nerf_lab.fields import HashGridField, NeRFField
+    from nerf_lab.hashgrid import HashEncoding
+    from nerf_lab.losses import HuberLoss, SSIMLoss
+
+    small = dict(n_levels=2, log2_table_size=8, base_resolution=2, max_resolution=8)
+    for build in (lambda: HuberLoss(delta=0), lambda: SSIMLoss(window=4), lambda: SSIMLoss(window=0),
+                  lambda: SSIMLoss(sigma=0), lambda: SSIMLoss(mse_weight=1.5),
+                  lambda: NeRFField(depth=0), lambda: NeRFField(width=0), lambda: NeRFField(depth=2, skips=[2]),
+                  lambda: NeRFField(depth=2, skips=[], density_activation="tanh"),
+                  lambda: HashEncoding(**{**small, "n_levels": 0}), lambda: HashEncoding(**{**small, "n_features": 0}),
+                  lambda: HashEncoding(**{**small, "log2_table_size": 31}),
+                  lambda: HashEncoding(**{**small, "base_resolution": 0}),
+                  lambda: HashEncoding(**{**small, "max_resolution": 1}), lambda: HashEncoding(**small, method="gather"),
+                  lambda: HashGridField(**small, width=0), lambda: HashGridField(**small, color_layers=0),
+                  lambda: HashGridField(**small, geo_features=-1),
+                  lambda: HashGridField(**small, geo_features=0, use_viewdirs=False)):
+        with pytest.raises(UserInputError):
+            build()
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (["loss=huber", "loss.delta=0"], "loss.delta=0: expected"),
+    (["data.background=[2,0,0]"], "data.background=[2, 0, 0]: expected"),
+    (["model=hashgrid", "model.field.method=gather"], "model.field.method='gather': expected"),
+], ids=["loss.delta=0", "data.background=[2,0,0]", "model.field.method=gather"])
+def test_a_bad_argument_stops_train_before_anything_is_built(overrides, message, tmp_path, nothing_built):
+    cfg = compose_train([*TINY, *overrides], tmp_path / "run")
+    with pytest.raises(UserInputError, match=f"^{re.escape(message)}"):
+        train(cfg)
 
 
 @pytest.mark.parametrize("group", ["experiment", "model", "loss", "scheduler", "data"])
@@ -168,6 +287,18 @@ def test_the_cli_prints_one_line_and_exits_2(tmp_path, scene_cache):
                      "data.batch_size=-5: expected a whole number >= 1"], done.stderr[-3000:]
     assert "Traceback" not in done.stderr
     assert not (tmp_path / "r" / "checkpoints").exists()
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (["loss=huber", "loss.delta=0"], "loss.delta=0: expected a finite number > 0"),
+    (["data.background=[2,0,0]"], "data.background=[2, 0, 0]: expected auto or [r, g, b], 3 numbers in [0, 1]"),
+], ids=["loss.delta=0", "data.background=[2,0,0]"])
+def test_a_bad_constructor_argument_on_the_cli_is_one_line(overrides, message, tmp_path, scene_cache):
+    done = cli(["train.py", *TINY, *overrides, f"hydra.run.dir={tmp_path / 'r'}"], ROOT, scene_cache)
+    assert done.returncode == 2, done.stderr[-3000:]
+    assert [line for line in done.stderr.splitlines() if line.startswith("error:")] == [f"error: {message}"]
+    assert "Traceback" not in done.stderr and "Error in call to target" not in done.stderr
+    assert not (tmp_path / "r" / "checkpoints").exists() and not (tmp_path / "r" / "metrics.json").exists()
 
 
 def test_an_unknown_scene_lists_the_library(tmp_path, capsys):
@@ -373,6 +504,26 @@ def test_render_reports_a_bad_checkpoint_in_one_line(fake_run, tmp_path, capsys)
     assert stop.value.code == 2
     assert capsys.readouterr().err == f"error: {fake_run}: no checkpoint at {tmp_path / 'none.ckpt'} (found last.ckpt: pick one with --checkpoint)\n"
     assert not (tmp_path / "out").exists()
+
+
+def test_render_without_a_known_image_size_is_one_line(fake_run, tmp_path, capsys):
+    from nerf_lab.render import main
+
+    poses = tmp_path / "poses.json"  # no 'w'/'h'
+    poses.write_text(json.dumps({"camera_angle_x": 0.7, "frames": [{"transform_matrix": torch.eye(4).tolist()}]}))
+    # an interrupted run: metrics.json without image_size (or none at all, or an unreadable one)
+    for metrics in ('{"status": "interrupted", "step": 3}', '{"status": "ok", "image_size": null}', "{trunc", None):
+        (fake_run / "metrics.json").unlink(missing_ok=True)
+        if metrics is not None:
+            (fake_run / "metrics.json").write_text(metrics)
+        with pytest.raises(SystemExit) as stop:
+            main([str(fake_run), str(poses), "--out", str(tmp_path / "out")])
+        assert stop.value.code == 2
+        assert capsys.readouterr().err == "error: image size unknown: give --width/--height or 'w'/'h' in the poses json\n"
+        assert not (tmp_path / "out").exists()
+    # the size given: it renders
+    assert main([str(fake_run), str(poses), "--out", str(tmp_path / "out"), "--width", "4", "--height", "3"]) == 0
+    assert (tmp_path / "out" / "r_0_rgb.png").is_file()
 
 
 def test_python_m_render_with_random_bytes_is_one_line(fake_run, tmp_path, scene_cache):

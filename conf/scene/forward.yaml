@@ -30,7 +30,7 @@ lights:
     direction: [0.6, 0.35, 0.75]
     intensity: 0.7
 cameras:
-  views: {train: 40, val: 2, test: 5}
+  views: {train: 50, val: 4, test: 10}
   radius: 4.0
   elevation_deg: [5.0, 20.0]
   azimuth_deg: [10.0, 50.0]

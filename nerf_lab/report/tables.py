@@ -63,9 +63,11 @@ SEED_RESULTS: dict[str, dict[str, dict[str, float]]] = {
 
 @dataclass
 class Cell:
-    """A setting's values of one metric over its seeds."""
+    """A setting's values of one metric over its seeds: ``values`` those of its seeds that have one (a
+    None or NaN is no value), ``seeds`` how many seeds the setting ran (None: as many as ``values``)."""
 
     values: list[float]
+    seeds: int | None = None
 
     @property
     def mean(self) -> float | None:
@@ -75,12 +77,17 @@ class Cell:
     def std(self) -> float | None:
         return statistics.stdev(self.values) if len(self.values) >= 2 else None
 
+    @property
+    def partial(self) -> bool:
+        """Whether some of the setting's seeds have no value of this metric (but not all of them)."""
+        return self.seeds is not None and 0 < len(self.values) < self.seeds
+
     def text(self, spec: str) -> str:
         if not self.values:
             return "–"
-        if self.std is None:
-            return format(self.mean, spec)
-        return f"{format(self.mean, spec)} ± {format(self.std, spec)}"
+        text = format(self.mean, spec) if self.std is None else f"{format(self.mean, spec)} ± {format(self.std, spec)}"
+        # the mean (and std) are over the seeds that have a value: the cell says how many those are
+        return f"{text} ({len(self.values)} of {self.seeds} seeds)" if self.partial else text
 
 
 @dataclass
@@ -104,13 +111,14 @@ def build_table(experiment: str, runs: list[Run]) -> Table:
         bad = [r for r in runs if r.setting == s and not r.ok]
         if bad and not any(r.ok for r in runs if r.setting == s):
             failed[s] = f"{bad[0].metrics.get('status')}: {str(bad[0].metrics.get('error', ''))[:120]}"
+    seeds = {s: sum(1 for r in runs if r.setting == s and r.ok) for s in settings}
     rows = []
     for label, key, spec, higher in [*QUALITY_ROWS, *EXTRA_ROWS.get(experiment, []), *COST_ROWS]:
+        # a seed whose value is None, NaN or missing has no value here: the cell counts the seeds that have one
         cells = {s: Cell([float(v) for r in runs if r.setting == s and r.ok and isinstance(v := r.value(key), (int, float))
-                          and math.isfinite(v)]) for s in settings}
+                          and math.isfinite(v)], seeds[s]) for s in settings}
         if any(c.values for c in cells.values()):
             rows.append((label, key, spec, higher, cells))
-    seeds = {s: sum(1 for r in runs if r.setting == s and r.ok) for s in settings}
     collapsed = {s: (sum(1 for r in runs if r.setting == s and r.ok and r.value("collapse_guard.final_collapsed") is True),
                      sum(int(r.value("collapse_guard.restarts") or 0) for r in runs if r.setting == s and r.ok))
                  for s in settings}
@@ -148,16 +156,22 @@ def markdown(table: Table) -> str:
 
 
 def csv_text(table: Table) -> str:
-    """The same table as CSV: per setting a mean column and a std column."""
+    """The same table as CSV: per setting a mean column and a std column; a ``seeds`` row (the setting's
+    seeds, in its mean column) and, under a metric that some seeds lack (None or NaN), the row
+    ``<metric>, seeds with a value``: how many seeds its mean and std are over."""
     out = io.StringIO()
     writer = csv.writer(out)
     writer.writerow(["metric", *[f"{s} {part}" for s in table.settings for part in ("mean", "std")]])
     writer.writerow(["status", *[x for s in table.settings for x in (table.failed.get(s, "ok"), "")]])
+    writer.writerow(["seeds", *[x for s in table.settings for x in (table.seeds[s], "")]])
     if table.collapsed:
         writer.writerow(["collapsed seeds and restarts", *[x for s in table.settings for x in table.collapsed[s]]])
     for label, _, _, _, cells in table.rows:
         writer.writerow([label, *[("" if v is None else repr(v)) for s in table.settings
                                   for v in (cells[s].mean, cells[s].std)]])
+        if any(cells[s].partial for s in table.settings):  # some seeds have no value: over how many the mean is
+            writer.writerow([f"{label}, seeds with a value", *[x for s in table.settings
+                                                               for x in (len(cells[s].values), "")]])
     interval = interval_row(table)
     if interval is not None:  # the interval's two ends, in a setting's mean and std columns
         label, diffs = interval

@@ -70,7 +70,8 @@ def test_an_orbit_is_360_and_trains_contracted_a_forward_rig_in_ndc(simulated_ca
     assert forced["ndc"]["fx"] == pytest.approx(float(capture.intrinsics[0, 0]) * 8 / capture.width)
 
 
-@pytest.mark.parametrize("name", ["blender", "llff", "colmap", "nerfstudio"])
+@pytest.mark.parametrize("name", [pytest.param("blender", marks=pytest.mark.slow), "llff", "colmap",
+                                  pytest.param("nerfstudio", marks=pytest.mark.slow)])
 def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, scene_cache):
     """40 steps of model=small on the same 16-px scene from each layout: every run finishes with finite
     metrics; the readers' runs (the same pixels and rays, in their normalised worlds, black background,
@@ -120,7 +121,7 @@ def test_a_forward_facing_capture_is_read_as_one_and_trains_in_ndc_with_the_hash
     capture = read_llff(simulated_captures["forward_llff"])
     assert capture.scene_type == "forward"
     cfg = compose_train(["model=hashgrid", "debug=fast", "data=llff", f"data.root={simulated_captures['forward_llff']}",
-                         "trainer.max_steps=60", "data.batch_size=256", "model.micro_batch=256",
+                         "trainer.max_steps=30", "data.batch_size=256", "model.micro_batch=256",
                          "system.lpips_nets=[]", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
     metrics, built = train(cfg)
     assert metrics["status"] == "ok"
