@@ -240,6 +240,7 @@ def capture_settings(capture: Capture, resolution: int | None, ndc: bool | str =
     from nerf_lab.cameras import scale_intrinsics
     from nerf_lab.data.blender import target_size
 
+    scene_type = str(scene_type)  # data.scene_type=360 on the command line arrives as the integer 360
     if scene_type != "auto" and scene_type not in SCENE_TYPES:
         from nerf_lab.errors import UserInputError
 

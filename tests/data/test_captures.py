@@ -65,6 +65,7 @@ def test_an_orbit_is_360_and_trains_contracted_a_forward_rig_in_ndc(simulated_ca
     assert capture.scene_type == "360"
     settings = capture_settings(capture, None)
     assert settings["contraction"] and settings["ndc"] is None and settings["aabb"] == [-2.0] * 3 + [2.0] * 3
+    assert capture_settings(capture, None, scene_type=360)["contraction"]  # data.scene_type=360 parses as an int
     forced = capture_settings(capture, 8, scene_type="forward")
     assert forced["ndc"]["width"] == 8 and (forced["near"], forced["far"]) == (0.0, 1.0) and not forced["contraction"]
     assert forced["ndc"]["fx"] == pytest.approx(float(capture.intrinsics[0, 0]) * 8 / capture.width)
