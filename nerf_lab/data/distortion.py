@@ -175,12 +175,10 @@ def undistort_images(images: Tensor, intrinsics, distortion) -> tuple[Tensor, Te
     Returns:
         undistorted: (n, H, W, C), the input's dtype; valid: (n, H, W) bool.
     """
-    intrinsics, distortion = _check(images, intrinsics, distortion)
-    n, height, width = images.shape[:3]
-    out = images.clone()
-    valid = torch.ones(n, height, width, dtype=torch.bool)
-    if distortion is None:
-        return out, valid
+    def source(xy: Tensor, coeffs: Tensor) -> tuple[Tensor, Tensor]:  # where the lens took each pinhole pixel
+        return distort(xy, coeffs), torch.linalg.det(distortion_jacobian(xy, coeffs)) > 0
+
+    return _resample(images, intrinsics, distortion, source)
     u, v = _pixel_centres(height, width)
     for k in range(n):
         if is_pinhole(distortion[k]):
@@ -207,12 +205,33 @@ def distort_images(images: Tensor, intrinsics, distortion) -> tuple[Tensor, Tens
     Returns:
         distorted: (n, H, W, C), the input's dtype; valid: (n, H, W) bool.
     """
+    def source(xy_d: Tensor, coeffs: Tensor) -> tuple[Tensor, Tensor]:  # the pinhole pixel a lens pixel shows
+        xy = undistort_points(xy_d, coeffs)
+        return xy, (distort(xy, coeffs) - xy_d).abs().amax(-1) < 1e-9
+
+    return _resample(images, intrinsics, distortion, source)
+
+
+def _resample(images: Tensor, intrinsics, distortion, source) -> tuple[Tensor, Tensor]:
+    """Each view resampled at ``source``: for every output pixel centre's normalised coordinates (H, W, 2),
+    ``source(xy, coeffs)`` gives the normalised coordinates to sample the input at and a (H, W) validity;
+    pinhole views are copied as they are. Returns the images (n, H, W, C) and valid (n, H, W)."""
     intrinsics, distortion = _check(images, intrinsics, distortion)
     n, height, width = images.shape[:3]
     out = images.clone()
     valid = torch.ones(n, height, width, dtype=torch.bool)
     if distortion is None:
         return out, valid
+    u, v = _pixel_centres(height, width)
+    for k in range(n):
+        if is_pinhole(distortion[k]):
+            continue
+        fx, fy, cx, cy = intrinsics[k].tolist()
+        xy, ok = source(torch.stack([(u - cx) / fx, (v - cy) / fy], dim=-1), distortion[k])
+        su, sv = fx * xy[..., 0] + cx, fy * xy[..., 1] + cy
+        out[k] = _sample(images[k], su, sv)
+        valid[k] = _inside(su, sv, height, width) & ok
+    return out, valid
     u, v = _pixel_centres(height, width)
     for k in range(n):
         if is_pinhole(distortion[k]):
