@@ -33,9 +33,14 @@ def main(cfg: DictConfig) -> float | None:
     return None if metrics is None else metrics["quality"]["test"].get("psnr")
 
 
-if __name__ == "__main__":
+def command_line() -> None:
+    """What ``python train.py ...`` runs (``sys.argv``): the group choices checked, then Hydra's main."""
     from nerf_lab.cli import check_group_choices, exit_on_user_error
 
     with exit_on_user_error():  # loss=l1: one line before Hydra's several-line message
         check_group_choices(sys.argv[1:], Path(__file__).resolve().parent / "conf")
     main()
+
+
+if __name__ == "__main__":
+    command_line()

@@ -33,14 +33,25 @@ def peak_rss_bytes() -> int:
     return int(peak if sys.platform == "darwin" else peak * 1024)
 
 
+_peak_rss_reset = False
+
+
 def reset_peak_rss() -> bool:
     """Start the peak-RSS count afresh (Linux: ``5`` to ``/proc/self/clear_refs``), so that each run of a
     multirun sweep, which shares one process, reports its own peak. Returns whether it could."""
+    global _peak_rss_reset
     try:
         Path("/proc/self/clear_refs").write_text("5")
-        return True
+        _peak_rss_reset = True
     except OSError:
-        return False
+        _peak_rss_reset = False
+    return _peak_rss_reset
+
+
+def peak_rss_since() -> str:
+    """What :func:`peak_rss_bytes` counts from: ``"run start"`` after a reset that worked, else
+    ``"process start"`` (recorded beside each run's ``peak_rss_mb``)."""
+    return "run start" if _peak_rss_reset else "process start"
 
 
 def gather_objects(trainer, obj) -> list:
@@ -157,6 +168,7 @@ class CostMeter(pl.Callback):
             "rays_per_s": round(self.rays / step_s, 1) if step_s > 0 else None,
             "skipped_steps": int(getattr(pl_module, "skipped_steps", 0) or 0),
             "peak_rss_mb": peak_rss,
+            "peak_rss_since": peak_rss_since(),
             "peak_cuda_mb": peak_cuda,
             "render_s_per_image": round(sorted(render)[len(render) // 2], 4) if render else None,
             "world_size": self.world_size,

@@ -116,7 +116,7 @@ def exit_on_user_error() -> Iterator[None]:
     """Turn a user-input error into ``error: <message>`` on stderr and exit status 2 (no traceback), a
     :class:`~nerf_lab.errors.RunStopped` into its message and status 1, and Lightning's SIGTERM exit (after
     the interrupt checkpoint is saved) into status 143; anything else propagates."""
-    from nerf_lab.errors import RunStopped
+    from nerf_lab.errors import RunStopped, note_reported
 
     try:
         yield
@@ -136,5 +136,6 @@ def exit_on_user_error() -> Iterator[None]:
         cause = user_error(err) if isinstance(err, Exception) else None
         if cause is None:
             raise
+        note_reported(err)
         print(f"error: {cause}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -91,3 +91,65 @@ def simulated_captures(tmp_path_factory) -> dict[str, Path]:
     dirs["forward_blender"] = simulate_scene(spec, root / "forward_blender")
     dirs["forward_llff"] = Path(capture_writers()["llff"](dirs["forward_blender"], root / "forward_llff"))
     return dirs
+
+
+# ------------------------------------------------------------------------- the walk over every user error
+#: The test that checks every user error of the package was reached through the command line in this run.
+USER_ERROR_WALK = "tests/test_user_error_walk.py"
+WHOLE_DEFAULT_SUITE = pytest.StashKey[bool]()
+
+
+def pytest_configure(config):
+    """Every user error the command line reports in this session (in this process or a subprocess) appends its
+    site to one file, which the walk reads at the end."""
+    import tempfile
+
+    from nerf_lab.errors import REPORTED_ERRORS_ENV
+
+    handle, path = tempfile.mkstemp(prefix="nerf_lab_reported_errors_", suffix=".txt")
+    os.close(handle)
+    os.environ[REPORTED_ERRORS_ENV] = path
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_collection_modifyitems(session, config, items):
+    """The walk runs last, after every test that reaches a user error; it judges only a whole default run."""
+    walk = [item for item in items if item.nodeid.startswith(USER_ERROR_WALK)]
+    items[:] = [item for item in items if item not in walk] + walk
+    targets = {Path(arg.split("::")[0]).resolve() for arg in config.args} or {Path.cwd().resolve()}
+    config.stash[WHOLE_DEFAULT_SUITE] = (
+        targets <= {ROOT, ROOT / "tests"} and not config.option.keyword and not config.option.deselect
+        and (config.option.markexpr or "not slow") == "not slow" and not config.getoption("lf", False))
+
+
+def run_command_line(command: list[str], capsys) -> tuple[int, str]:
+    """``python <command>`` run in this process, as the shell would run it: ``["train.py", "loss=l1"]`` or
+    ``["-m", "nerf_lab.render", RUN, POSES]``. Returns (exit status, stderr). A second process would cost
+    seconds of imports per case; the code path from ``sys.argv`` to the one-line error is the same."""
+    import importlib
+    import importlib.util
+
+    if command[0] == "-m":
+        module, args = command[1], command[2:]
+        entry = importlib.import_module(module)
+        argv0 = str(Path(entry.__file__))
+        call = lambda: entry.main(args)  # noqa: E731
+    else:
+        script, args = ROOT / command[0], command[1:]
+        spec = importlib.util.spec_from_file_location("nerf_lab_train_script", script)
+        entry = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(entry)
+        argv0 = str(script)
+        call = entry.command_line
+    saved_argv = sys.argv
+    sys.argv = [argv0, *args]
+    capsys.readouterr()
+    GlobalHydra.instance().clear()
+    try:
+        status = call() or 0
+    except SystemExit as stop:
+        status = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
+    finally:
+        sys.argv = saved_argv
+        GlobalHydra.instance().clear()
+    return status, capsys.readouterr().err

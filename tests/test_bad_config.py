@@ -553,17 +553,39 @@ def test_nothing_loads_weights_leniently(fake_run):
 
 # ------------------------------------------------------------------------------------------ output
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into a read-only dir")
 def test_a_read_only_output_dir(tmp_path):
-    out = tmp_path / "ro"
+    """Root writes into a read-only dir, and CI runs as root: there the check runs as another uid (nobody,
+    through ``setpriv``), in a dir that uid can reach."""
+    import shutil
+    import tempfile
+
+    as_root = os.geteuid() == 0
+    if as_root and shutil.which("setpriv") is None:
+        pytest.fail("running as root without setpriv (util-linux): cannot test a read-only dir as another uid")
+    base = Path(tempfile.mkdtemp()) if as_root else tmp_path
+    base.chmod(0o755)
+    out = base / "ro"
     out.mkdir()
     out.chmod(0o555)
     try:
-        with pytest.raises(UserInputError) as err:
-            check_output_dir(out)
-        assert one_line(err).startswith(f"paths.output_dir={out}: cannot write there (Permission denied)")
+        if as_root:
+            probe = ("import sys\nfrom nerf_lab.config_checks import check_output_dir\n"
+                     "from nerf_lab.errors import UserInputError\ntry:\n    check_output_dir(sys.argv[1])\n"
+                     "except UserInputError as err:\n    print(err)\n    raise SystemExit(2)\n")
+            done = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable,
+                                   "-c", probe, str(out)], capture_output=True, text=True, timeout=120)
+            assert done.returncode == 2, done.stderr[-2000:]
+            message = done.stdout.strip()
+        else:
+            with pytest.raises(UserInputError) as err:
+                check_output_dir(out)
+            message = one_line(err)
+        assert "\n" not in message
+        assert message.startswith(f"paths.output_dir={out}: cannot write there (Permission denied)")
     finally:
         out.chmod(0o755)
+        if as_root:
+            shutil.rmtree(base)
 
 
 def test_an_output_dir_that_cannot_be_made_fails_before_training(tmp_path, nothing_built):

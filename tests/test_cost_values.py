@@ -18,6 +18,7 @@ import io
 import json
 import math
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -178,6 +179,7 @@ def test_peak_rss_lies_between_the_run_s_own_rss_and_the_process_high_water_mark
     assert peak + rounding >= probe.rss_at_summary  # at least what the process held as the peak was read
     assert peak + rounding >= max(probe.rss_mb)  # ... and during every training step
     assert peak <= tiny_run["hwm_mb"] + rounding  # at most the process's own peak (VmHWM) since
+    assert tiny_run["metrics"]["cost"]["peak_rss_since"] == ("run start" if sys.platform == "linux" else "process start")
 
 
 def test_samples_per_ray_are_the_field_evaluations_per_ray(tiny_run):

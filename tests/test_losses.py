@@ -179,3 +179,25 @@ def test_every_loss_config_instantiates(path):
 
 def test_loss_configs_were_found():
     assert {p.stem for p in LOSS_YAMLS} >= {"mse", "huber", "log_cosh", "ssim"}
+
+
+# ------------------------------------------------------------------ bf16 inputs, for real
+
+LOSSES_FOR_BF16 = [MSELoss(), HuberLoss(delta=0.1), LogCoshLoss(), SSIMLoss(window=11), SSIMLoss(mse_weight=0.5)]
+
+
+@pytest.mark.parametrize("loss", LOSSES_FOR_BF16, ids=["mse", "huber", "log_cosh", "ssim", "ssim+mse"])
+def test_bf16_predictions_are_scored_in_float32(loss):
+    """bf16 colours (what a field may hand back under bf16-mixed; cast explicitly here, since CPU autocast
+    lowers only matmuls and the "bf16-autocast" cases above run in float32) are scored in float32: the loss is
+    the float32 loss of the same numbers, bit for bit, and its gradient reaches the bf16 input finite."""
+    g = torch.Generator().manual_seed(0)
+    n, patch = 4, 16
+    pred = torch.rand(n * patch * patch, 3, generator=g).to(torch.bfloat16).requires_grad_()
+    target = torch.rand(n * patch * patch, 3, generator=g)
+    value = loss(pred, target, patch_size=patch)
+    assert value.dtype == torch.float32
+    reference = loss(pred.detach().float(), target, patch_size=patch)
+    assert value.item() == reference.item() and math.isfinite(value.item())
+    (grad,) = torch.autograd.grad(value, pred)
+    assert grad.dtype == torch.bfloat16 and torch.isfinite(grad).all() and grad.abs().sum() > 0

@@ -118,3 +118,18 @@ def test_ssim_too_small_is_a_clear_error():
     a, b = torch.rand(11, 11, 3), torch.rand(11, 11, 3)
     assert float(metrics.ssim(a, b)) == pytest.approx(
         kornia_ssim(a.permute(2, 0, 1)[None], b.permute(2, 0, 1)[None]), abs=1e-5)
+
+
+# ------------------------------------------------------------------ bf16 inputs, for real
+
+@pytest.mark.parametrize("name", ["psnr", "ssim"])
+def test_bf16_renders_are_measured_in_float32(name):
+    """A bf16 render (cast explicitly: CPU autocast lowers only matmuls, so the "bf16-autocast" cases above
+    run in float32) is measured in float32: the value is that of the same numbers in float32, bit for bit."""
+    g = torch.Generator().manual_seed(0)
+    target = torch.rand(24, 24, 3, generator=g)
+    pred = (target + 0.05 * torch.randn(24, 24, 3, generator=g)).clamp(0, 1).to(torch.bfloat16)
+    measure = getattr(metrics, name)
+    value = measure(pred, target)
+    assert value.dtype == torch.float32 and torch.isfinite(value)
+    assert value.item() == measure(pred.float(), target).item()

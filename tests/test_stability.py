@@ -23,12 +23,20 @@ from nerf_lab.rendering import LAST_DELTA, MAX_DENSITY, RaySamplingConfig, compo
 from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
 
 MODES = ["float64", "float32", "bf16-autocast"]
+#: Compositing also takes what a field under bf16 autocast hands it: bf16 densities and colours (cast
+#: explicitly: autocast itself lowers only matmuls, so "bf16-autocast" alone runs these functions in float32).
+COMPOSITE_MODES = [*MODES, "bf16-inputs"]
 INF, NAN = float("inf"), float("nan")
 
 
 def dtype_of(mode: str) -> torch.dtype:
-    """The input dtype of a mode (bf16 autocast runs on float32 inputs)."""
+    """The working dtype of a mode (bf16 autocast runs on float32 inputs; bf16 inputs composite in float32)."""
     return torch.float64 if mode == "float64" else torch.float32
+
+
+def field_dtype_of(mode: str) -> torch.dtype:
+    """The dtype of the densities and colours a field hands to compositing in ``mode``."""
+    return torch.bfloat16 if mode == "bf16-inputs" else dtype_of(mode)
 
 
 def region(mode: str):
@@ -49,11 +57,11 @@ def check_composite(mode, sigma, t, rgb=None, background=None, **kwargs) -> dict
     """composite() in ``mode``, with the invariants every case shares: working dtype (never bf16), finite
     outputs, weights >= 0 summing to <= 1 + 1e-6 and equal to opacity, depth in [t0, t_last], and finite
     gradients of every output w.r.t. sigma and rgb."""
-    dtype = dtype_of(mode)
-    sigma = torch.as_tensor(sigma, dtype=torch.float64).to(dtype).requires_grad_()
+    dtype, field_dtype = dtype_of(mode), field_dtype_of(mode)
+    sigma = torch.as_tensor(sigma, dtype=torch.float64).to(field_dtype).requires_grad_()
     t = torch.as_tensor(t, dtype=torch.float64).to(dtype)
     rgb = (torch.rand(*sigma.shape, 3, generator=torch.Generator().manual_seed(0), dtype=torch.float64)
-           if rgb is None else torch.as_tensor(rgb, dtype=torch.float64)).to(dtype).requires_grad_()
+           if rgb is None else torch.as_tensor(rgb, dtype=torch.float64)).to(field_dtype).requires_grad_()
     bg = None if background is None else torch.as_tensor(background, dtype=torch.float64).to(dtype)
     with region(mode):
         out = composite(rgb, sigma, t, bg, **kwargs)
@@ -69,7 +77,7 @@ def check_composite(mode, sigma, t, rgb=None, background=None, **kwargs) -> dict
         grads = torch.autograd.grad(value.sum(), [sigma, rgb], retain_graph=True, allow_unused=True)
         for name, g in zip(("sigma", "rgb"), grads):
             assert g is None or torch.isfinite(g).all(), f"d {key} / d {name} not finite: {g}"
-    return {k: v.detach() for k, v in out.items()} | {"_rgb": rgb.detach()}
+    return {k: v.detach() for k, v in out.items()} | {"_rgb": rgb.detach().to(dtype)}  # bf16 colours exactly
 
 
 T8 = torch.linspace(2.0, 6.0, 8, dtype=torch.float64).expand(3, 8)
@@ -78,7 +86,7 @@ BG = [0.2, 0.4, 0.6]
 
 # ------------------------------------------------------------------ compositing
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 def test_zero_density_gives_zero_weights_and_the_background(mode):
     out = check_composite(mode, torch.zeros(3, 8), T8, background=BG)
     assert (out["weights"] == 0).all() and (out["opacity"] == 0).all()
@@ -88,7 +96,7 @@ def test_zero_density_gives_zero_weights_and_the_background(mode):
     assert (black["rgb"] == 0).all()
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 def test_huge_density_puts_all_weight_on_the_first_sample(mode):
     out = check_composite(mode, torch.full((3, 8), 1e8), T8, background=BG)
     expected = torch.zeros(3, 8, dtype=out["weights"].dtype)
@@ -103,7 +111,7 @@ def test_huge_density_puts_all_weight_on_the_first_sample(mode):
     assert float(out["weights"][:, 5].min()) == pytest.approx(1.0) and out["weights"][:, 6:].abs().max() == 0
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 @pytest.mark.parametrize("huge", [INF, MAX_DENSITY, 1e30, 3e38])
 def test_infinite_density_is_clamped_to_the_same_finite_result_as_1e8(mode, huge):
     reference = check_composite(mode, torch.full((3, 8), 1e8), T8, background=BG)
@@ -135,7 +143,7 @@ def test_nan_density_raises_floating_point_error(mode, where, with_rgb):
         composite(rgb, sigma, T8.to(sigma.dtype), torch.ones(3, dtype=sigma.dtype))
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 def test_zero_length_intervals_from_repeated_depths(mode):
     t = torch.tensor([[2.0, 2.0, 3.0, 3.0, 4.0]])
     out = check_composite(mode, torch.ones(1, 5), t, background=BG)
@@ -150,7 +158,7 @@ def test_zero_length_intervals_from_repeated_depths(mode):
     assert float(out["depth"][0]) == pytest.approx(2.0)
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 @pytest.mark.parametrize("sigma_value", [0.0, 1e-6, 1.0, 1e8, INF])
 def test_near_equals_far(mode, sigma_value):
     t = torch.full((2, 6), 3.5)
@@ -165,7 +173,7 @@ def test_near_equals_far(mode, sigma_value):
         torch.testing.assert_close(out["rgb"], out["_rgb"][:, -1])
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 @pytest.mark.parametrize("sigma_value", [0.0, 1e-6, 1.0, INF])
 def test_single_sample_per_ray(mode, sigma_value):
     t = torch.tensor([[2.0], [4.0]])
@@ -176,7 +184,7 @@ def test_single_sample_per_ray(mode, sigma_value):
     torch.testing.assert_close(out["opacity"], torch.full((2,), expected, dtype=out["opacity"].dtype))
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 def test_last_interval_is_infinite(mode):
     t = torch.tensor([[2.0, 3.0, 4.0]])
     empty_last = check_composite(mode, torch.tensor([[0.5, 0.5, 0.0]]), t, background=BG)
@@ -204,7 +212,7 @@ def test_bfloat16_inputs_under_autocast_composite_in_float32():
     assert torch.isfinite(sigma.grad.float()).all() and torch.isfinite(rgb.grad.float()).all()
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 def test_tiny_densities_keep_finite_depth_gradients(mode):
     # the depth normalisation divides by the opacity; at opacity ~1e-35 its square underflows and the
     # quotient's gradient overflowed to inf (found by test_composite_properties: one sample, sigma 1e-45)
@@ -413,7 +421,7 @@ def rays(draw):
     return sigma, t, colours, background, last_delta
 
 
-@pytest.mark.parametrize("mode", MODES)
+@pytest.mark.parametrize("mode", COMPOSITE_MODES)
 @settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ray=rays())
 def test_composite_properties(mode, ray):

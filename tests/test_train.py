@@ -199,16 +199,24 @@ def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, sce
 
 
 def test_peak_rss_restarts_per_run():
-    """Runs of a multirun share one process: each starts the peak-RSS count afresh (Linux)."""
-    from nerf_lab.callbacks import peak_rss_bytes, reset_peak_rss
+    """Runs of a multirun share one process: each starts the peak-RSS count afresh. On Linux a reset that
+    fails is the defect (each run's ``peak_rss_mb`` would be the process's), not a reason to skip; elsewhere
+    the run records that its peak counts from the process's start."""
+    import sys
+
+    from nerf_lab.callbacks import peak_rss_bytes, peak_rss_since, reset_peak_rss
 
     block = torch.ones(50_000_000)  # 200 MB, touched
     block += 1
     high = peak_rss_bytes()
     del block
-    if not reset_peak_rss():
-        pytest.skip("this kernel does not reset the peak RSS")
+    reset = reset_peak_rss()
+    if sys.platform != "linux":
+        assert not reset and peak_rss_since() == "process start"
+        return
+    assert reset, "Linux did not reset the peak RSS (/proc/self/clear_refs): every run would report the process's peak"
     assert peak_rss_bytes() < high - 150 * 2**20
+    assert peak_rss_since() == "run start"
 
 
 def test_every_run_records_the_machine(tiny_cfg):

@@ -13,9 +13,10 @@ import torch.nn.functional as F
 from torch import Tensor
 
 from nerf_lab.cameras import Camera, focal_from_fov
+from nerf_lab.errors import UserInputError
 
 
-class DatasetFormatError(ValueError):
+class DatasetFormatError(UserInputError):
     """A scene directory that does not hold what the Blender format promises; the message names the file."""
 
 

@@ -67,6 +67,8 @@ import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from nerf_lab.errors import UserInputError
+
 EFFECTS: tuple[str, ...] = ("lambert", "specular", "shadows", "translucency", "antialiasing", "noise", "volume")
 BLENDER_CAMERA_ANGLE_X = 0.6911112070083618
 OBJECT_TYPES = ("sphere", "box", "cylinder", "plane")
@@ -95,7 +97,7 @@ _MEDIUM_KEYS = {
 _DEFAULT_LIGHTS = [{"type": "directional", "direction": [0.5, 0.3, 0.8], "intensity": 0.7}]
 
 
-class SceneSpecError(ValueError):
+class SceneSpecError(UserInputError):
     """An invalid scene spec; the message starts with the offending key path."""
 
 
