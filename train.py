@@ -35,10 +35,11 @@ def main(cfg: DictConfig) -> float | None:
 
 def command_line() -> None:
     """What ``python train.py ...`` runs (``sys.argv``): the group choices checked, then Hydra's main."""
-    from nerf_lab.cli import check_group_choices, exit_on_user_error
+    from nerf_lab.cli import check_group_choices, check_sweep_values, exit_on_user_error
 
-    with exit_on_user_error():  # loss=l1: one line before Hydra's several-line message
+    with exit_on_user_error():  # loss=l1, seeds=0: one line before Hydra's several-line message
         check_group_choices(sys.argv[1:], Path(__file__).resolve().parent / "conf")
+        check_sweep_values(sys.argv[1:])
     main()
 
 

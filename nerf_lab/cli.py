@@ -86,6 +86,23 @@ def check_group_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
         raise UserInputError("; ".join(problems))
 
 
+def check_sweep_values(argv: Sequence[str]) -> None:
+    """Values that Hydra's sweeper resolves before any job starts, where an error would be Hydra's traceback
+    and exit status 1: ``seeds=K`` (the experiments' ``seed: ${nerf_lab.seed_list:${seeds}}``)."""
+    import yaml
+
+    from nerf_lab.resolvers import seed_list
+
+    for arg in argv:
+        key, eq, value = arg.partition("=")
+        if eq and key.lstrip("+") == "seeds":
+            try:
+                parsed = yaml.safe_load(value)
+            except yaml.YAMLError:
+                parsed = value
+            seed_list(parsed)
+
+
 class RunDirCheck(Callback):
     """A Hydra callback: before Hydra creates the run (or sweep) dir, check that it can be created, so that an
     unwritable ``hydra.run.dir`` is one line and exit status 2 rather than Hydra's traceback."""

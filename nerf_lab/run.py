@@ -107,6 +107,8 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
     from (``scene``, ``default``, ``run length``, ``device`` or ``config`` for a value the user set)."""
     from nerf_lab.errors import UserInputError
 
+    if cfg.data.get("reader") and not cfg.data.get("root"):  # before its auto values ask for a simulated scene
+        raise UserInputError("a real capture's reader (data=llff, colmap, nerfstudio) needs data.root, the capture's dir")
     wanted = [key for key in SCENE_DERIVED if OmegaConf.select(cfg, key) == "auto"]
     scene_values: dict[str, Any] = {}
     if wanted and cfg.data.get("scene"):

@@ -97,6 +97,7 @@ def simulated_captures(tmp_path_factory) -> dict[str, Path]:
 #: The test that checks every user error of the package was reached through the command line in this run.
 USER_ERROR_WALK = "tests/test_user_error_walk.py"
 WHOLE_DEFAULT_SUITE = pytest.StashKey[bool]()
+OWN_ERROR_LOG = pytest.StashKey[str]()
 
 
 def pytest_configure(config):
@@ -106,9 +107,18 @@ def pytest_configure(config):
 
     from nerf_lab.errors import REPORTED_ERRORS_ENV
 
-    handle, path = tempfile.mkstemp(prefix="nerf_lab_reported_errors_", suffix=".txt")
+    if os.environ.get(REPORTED_ERRORS_ENV):  # a log the caller keeps (tests/error_table.py reads it)
+        return
+    handle, path = tempfile.mkstemp(prefix="nerf_lab_reported_errors_", suffix=".jsonl")
     os.close(handle)
     os.environ[REPORTED_ERRORS_ENV] = path
+    config.stash[OWN_ERROR_LOG] = path
+
+
+def pytest_unconfigure(config):
+    path = config.stash.get(OWN_ERROR_LOG, None)
+    if path:
+        Path(path).unlink(missing_ok=True)
 
 
 @pytest.hookimpl(trylast=True)
@@ -122,34 +132,55 @@ def pytest_collection_modifyitems(session, config, items):
         and (config.option.markexpr or "not slow") == "not slow" and not config.getoption("lf", False))
 
 
+def _streams_to_this_test(logging) -> None:
+    """Console log handlers made during an earlier test (Lightning's, at its import) hold that test's captured,
+    since closed, stream: point them at this test's."""
+    loggers = [logging.root, *(v for v in logging.Logger.manager.loggerDict.values() if isinstance(v, logging.Logger))]
+    for logger in loggers:
+        for handler in logger.handlers:
+            if type(handler) is logging.StreamHandler and getattr(handler.stream, "closed", False):
+                handler.stream = sys.stderr  # (setStream would flush the closed one)
+
+
 def run_command_line(command: list[str], capsys) -> tuple[int, str]:
     """``python <command>`` run in this process, as the shell would run it: ``["train.py", "loss=l1"]`` or
     ``["-m", "nerf_lab.render", RUN, POSES]``. Returns (exit status, stderr). A second process would cost
     seconds of imports per case; the code path from ``sys.argv`` to the one-line error is the same."""
     import importlib
-    import importlib.util
+    import runpy
 
     if command[0] == "-m":
         module, args = command[1], command[2:]
         entry = importlib.import_module(module)
         argv0 = str(Path(entry.__file__))
         call = lambda: entry.main(args)  # noqa: E731
-    else:
+    else:  # the script as __main__ (Hydra finds conf/ beside the file it was called from)
         script, args = ROOT / command[0], command[1:]
-        spec = importlib.util.spec_from_file_location("nerf_lab_train_script", script)
-        entry = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(entry)
         argv0 = str(script)
-        call = entry.command_line
-    saved_argv = sys.argv
+        call = lambda: runpy.run_path(str(script), run_name="__main__") and 0  # noqa: E731
+    import logging
+
+    saved_argv, saved_handlers, saved_level = sys.argv, logging.root.handlers[:], logging.root.level
     sys.argv = [argv0, *args]
     capsys.readouterr()
+    _streams_to_this_test(logging)
     GlobalHydra.instance().clear()
     try:
         status = call() or 0
     except SystemExit as stop:
         status = stop.code if isinstance(stop.code, int) else (0 if stop.code is None else 1)
-    finally:
+    finally:  # Hydra set up logging for the run: its handlers write to this test's captured streams
         sys.argv = saved_argv
+        logging.root.handlers[:] = saved_handlers
+        logging.root.setLevel(saved_level)
         GlobalHydra.instance().clear()
     return status, capsys.readouterr().err
+
+
+def reader_error(fmt: str, root, *options: str, capsys) -> str:
+    """The one-line message of ``python -m nerf_lab.data.check FORMAT ROOT [option=value ...]`` (run in this
+    process) for a dir that the reader refuses: exit status 2, ``error: <message>`` and nothing else on stderr."""
+    status, err = run_command_line(["-m", "nerf_lab.data.check", fmt, str(root), *options], capsys)
+    assert status == 2, f"status {status}: {err[-2000:]}"
+    assert err.startswith("error: ") and err.count("\n") == 1, err[-2000:]
+    return err[len("error: "):-1]

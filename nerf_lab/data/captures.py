@@ -22,6 +22,7 @@ import torch
 from torch import Tensor
 
 from nerf_lab.data.blender import DatasetFormatError, ViewSet
+from nerf_lab.errors import UserInputError
 
 #: The kinds of scene a capture can be (``data.scene_type``): ``forward`` (LLFF's forward-facing captures:
 #: the cameras face one way, the scene is rendered in NDC), ``360`` (the cameras go around the scene, whose
@@ -84,7 +85,7 @@ def holdout_split(n: int, every: int = 8) -> dict[str, list[int]]:
     """LLFF's split (``data.llffhold``): every ``every``-th view (0, every, 2·every, …) held out for testing
     and validation, the others trained on; ``every`` = 0 trains and tests on all views."""
     if every < 0:
-        raise ValueError(f"data.llffhold must be >= 0, got {every}")
+        raise UserInputError(f"data.llffhold must be >= 0, got {every}")
     test = list(range(0, n, every)) if every > 0 else list(range(n))
     train = [k for k in range(n) if k not in set(test)] if every > 0 else list(range(n))
     return {"train": train, "val": list(test), "test": list(test)}

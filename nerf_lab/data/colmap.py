@@ -42,6 +42,7 @@ from nerf_lab.data.captures import (
     similarity,
     similarity_scale,
 )
+from nerf_lab.errors import UserInputError
 
 __all__ = [
     "CAMERA_MODELS",
@@ -648,7 +649,7 @@ def read_colmap(root: str | Path, llffhold: int = 8, images_dir: str = "images",
         raise DatasetFormatError(f"{root}: {what} a COLMAP capture dir (holding {images_dir}/ and sparse/0/ with "
                                  f"cameras.bin/images.bin or .txt)")
     if scene_type not in (None, "auto", "360", "forward"):
-        raise ValueError(f"data.scene_type must be auto, forward or 360 for a COLMAP capture, got {scene_type!r}")
+        raise UserInputError(f"data.scene_type must be auto, forward or 360 for a COLMAP capture, got {scene_type!r}")
     scene_type = None if scene_type == "auto" else scene_type
     cameras_path, images_path, points_path = find_model(root, sparse_dir)
     cameras = read_cameras(cameras_path)

@@ -15,6 +15,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from nerf_lab.cameras import pixel_rays, rays_from_pose, spherical_pose
 from nerf_lab.data.blender import ViewSet, load_split
+from nerf_lab.errors import UserInputError
 from nerf_lab.seeding import PRECROP_RAYS, RAY_ORDER, batches_trained, derived_seed, run_seed
 
 
@@ -314,8 +315,6 @@ def check_batch_split(batch_size: int, world_size: int) -> None:
     """``data.batch_size`` (the global rays per step) must split into ``world_size`` equal shares: DDP
     averages the processes' gradients, which is the one-process gradient only when the shares are equal."""
     if world_size > 1 and batch_size % world_size:
-        from nerf_lab.errors import UserInputError
-
         lower = batch_size // world_size * world_size
         use = f"{lower} or {lower + world_size}" if lower else f"{world_size}"
         raise UserInputError(f"data.batch_size={batch_size}: expected a multiple of the {world_size} DDP processes "
@@ -401,18 +400,14 @@ class NeRFDataModule(pl.LightningDataModule):
     ) -> None:
         super().__init__()
         if (root is None) == (scene is None):
-            raise ValueError("give exactly one of data.root (a scene dir) or data.scene (a simulated scene)")
-        if reader is not None and root is None:
-            from nerf_lab.errors import UserInputError
-
-            raise UserInputError("a real capture's reader (data=llff, colmap, nerfstudio) needs data.root, the capture's dir")
+            raise UserInputError("give exactly one of data.root (a scene dir) or data.scene (a simulated scene)")
         # a real capture's reader (nerf_lab.data.captures: root -> Capture); None: the Blender format.
         # ndc, scene_type, contraction: what nerf_lab.run.derive_settings resolved from the capture (kept for
         # the record; the system samples from system.ndc and system.contract)
         self.reader, self.ndc, self.scene_type, self.contraction = reader, ndc, scene_type, contraction
         self.capture = None
         if batch_mode not in ("rays", "patches"):
-            raise ValueError(f"data.batch_mode must be 'rays' or 'patches', got {batch_mode!r}")
+            raise UserInputError(f"data.batch_mode must be 'rays' or 'patches', got {batch_mode!r}")
         self.root, self.scene, self.cache_dir = root, scene, cache_dir
         self.resolution, self.background = resolution, tuple(float(c) for c in background)
         self.near, self.far = float(near), float(far)
@@ -421,8 +416,6 @@ class NeRFDataModule(pl.LightningDataModule):
         self.val_views, self.test_views = val_views, test_views
         if not isinstance(precrop_steps, int) or precrop_steps < 0 or not 0 < precrop_frac <= 1 or \
                 (precrop_seconds is not None and not precrop_seconds > 0):
-            from nerf_lab.errors import UserInputError
-
             raise UserInputError(f"need data.precrop_steps >= 0 (or auto), 0 < data.precrop_frac <= 1 and "
                                  f"data.precrop_seconds > 0 or null, got {precrop_steps}, {precrop_frac}, {precrop_seconds}")
         self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
@@ -485,8 +478,6 @@ class NeRFDataModule(pl.LightningDataModule):
         val/test originals and their transformed copies, and count the clipped values per split."""
         import dataclasses
         import logging
-
-        from nerf_lab.errors import UserInputError
 
         transform = self.preprocess
         for split, views in self.splits.items():
@@ -570,8 +561,6 @@ class NeRFDataModule(pl.LightningDataModule):
         share a distillation will set, before it has)."""
         if world_size <= 1:
             return
-        from nerf_lab.errors import UserInputError
-
         novel_fraction = self.novel_fraction if novel_fraction is None else novel_fraction
 
         if self.batch_mode != "rays":

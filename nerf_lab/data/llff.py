@@ -32,6 +32,7 @@ from nerf_lab.data.blender import (
     read_transforms,
 )
 from nerf_lab.data.captures import Capture, check_finite, classify_scene, holdout_split, similarity
+from nerf_lab.errors import UserInputError
 
 __all__ = ["IMAGE_SUFFIXES", "average_pose", "classify_scene", "read_llff", "write_llff"]
 
@@ -86,9 +87,9 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
         ValueError: ``factor`` < 1, ``bd_factor`` <= 0 or ``llffhold`` < 0 (arguments, not files).
     """
     if factor is not None and (isinstance(factor, bool) or int(factor) != factor or factor < 1):
-        raise ValueError(f"data.factor must be a whole number >= 1 or null, got {factor!r}")
+        raise UserInputError(f"data.factor must be a whole number >= 1 or null, got {factor!r}")
     if not bd_factor > 0:
-        raise ValueError(f"data.bd_factor must be > 0, got {bd_factor!r}")
+        raise UserInputError(f"data.bd_factor must be > 0, got {bd_factor!r}")
     root = Path(root)
     pb_path = root / _POSES_BOUNDS
     if not root.exists():

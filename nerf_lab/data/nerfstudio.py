@@ -53,6 +53,7 @@ from nerf_lab.data.captures import (
     similarity,
     similarity_scale,
 )
+from nerf_lab.errors import UserInputError
 
 #: The file a nerfstudio capture folder holds.
 TRANSFORMS = "transforms.json"
@@ -123,9 +124,9 @@ def read_nerfstudio(root: str | Path, llffhold: int = 8, scene_type: str = "auto
         ValueError: ``scene_type`` or ``llffhold`` out of range (a config error, not a data one).
     """
     if scene_type not in ("auto", "forward", "360"):
-        raise ValueError(f"data.scene_type must be auto, forward or 360 for a nerfstudio capture, got {scene_type!r}")
+        raise UserInputError(f"data.scene_type must be auto, forward or 360 for a nerfstudio capture, got {scene_type!r}")
     if llffhold < 0:
-        raise ValueError(f"data.llffhold must be >= 0, got {llffhold}")
+        raise UserInputError(f"data.llffhold must be >= 0, got {llffhold}")
     path, meta = _load_json(root)
     folder = path.parent
     frames = _frames(meta, path)

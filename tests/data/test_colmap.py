@@ -14,6 +14,7 @@ import pytest
 import torch
 import yaml
 from PIL import Image
+from conftest import reader_error
 
 from nerf_lab.cameras import focal_from_fov, rays_from_pose
 from nerf_lab.data import colmap
@@ -385,7 +386,7 @@ def test_downscaled_images_scale_the_intrinsics(colmap_bin, tmp_path):
     assert torch.allclose(half.intrinsics, full.intrinsics * 0.5)
 
 
-def test_several_cameras_of_one_size_are_allowed(colmap_bin, tmp_path):
+def test_several_cameras_of_one_size_are_allowed(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "two")
     sparse = root / "sparse" / "0"
     cam = read_cameras(sparse / "cameras.bin")[1]
@@ -408,11 +409,10 @@ def _copy_capture(src: Path, dst: Path) -> Path:
     return dst
 
 
-def _raises(root: Path, *fragments: str, **kwargs) -> str:
-    with pytest.raises(DatasetFormatError) as err:
-        read_colmap(root, **kwargs)
-    message = str(err.value)
-    assert "\n" not in message, message
+def _raises(root: Path, *fragments: str, capsys, **kwargs) -> str:
+    """``python -m nerf_lab.data.check colmap ROOT [option=value]`` refuses ``root`` in one line holding
+    every fragment."""
+    message = reader_error("colmap", root, *(f"{k}={v}" for k, v in kwargs.items()), capsys=capsys)
     for fragment in fragments:
         assert fragment in message, f"{fragment!r} not in {message!r}"
     return message
@@ -430,65 +430,65 @@ def _text_capture(colmap_bin: Path, dst: Path) -> Path:
     return root
 
 
-def test_missing_root_and_missing_model(tmp_path):
-    message = _raises(tmp_path / "nowhere", "COLMAP capture dir")
+def test_missing_root_and_missing_model(tmp_path, capsys):
+    message = _raises(tmp_path / "nowhere", "COLMAP capture dir", capsys=capsys)
     assert message.startswith(str(tmp_path / "nowhere"))
     (tmp_path / "empty" / "images").mkdir(parents=True)
     message = _raises(tmp_path / "empty", "no COLMAP model", "cameras.bin/images.bin or .txt",
-                      str(tmp_path / "empty" / "sparse" / "0"))
+                      str(tmp_path / "empty" / "sparse" / "0"), capsys=capsys)
     assert message.startswith(str(tmp_path / "empty" / "sparse" / "0"))
     (tmp_path / "empty" / "sparse" / "0").mkdir(parents=True)
     (tmp_path / "empty" / "sparse" / "0" / "cameras.bin").write_bytes(struct.pack("<Q", 0))  # images.bin missing
-    _raises(tmp_path / "empty", "no COLMAP model")
+    _raises(tmp_path / "empty", "no COLMAP model", capsys=capsys)
 
 
-def test_unknown_camera_model_name(colmap_bin, tmp_path):
+def test_unknown_camera_model_name(colmap_bin, tmp_path, capsys):
     root = _text_capture(colmap_bin, tmp_path / "t")
     path = root / "sparse" / "0" / "cameras.txt"
     path.write_text(path.read_text().replace(" PINHOLE ", " PINHOLE_X "))
-    message = _raises(root, "camera 1", "'PINHOLE_X'", "SIMPLE_PINHOLE", "OPENCV")
+    message = _raises(root, "camera 1", "'PINHOLE_X'", "SIMPLE_PINHOLE", "OPENCV", capsys=capsys)
     assert message.startswith(str(path))
 
 
-def test_unknown_camera_model_id(colmap_bin, tmp_path):
+def test_unknown_camera_model_id(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "b")
     path = root / "sparse" / "0" / "cameras.bin"
     data = bytearray(path.read_bytes())
     data[12:16] = struct.pack("<i", 42)  # camera 0's model id: after the count (8) and its id (4)
     path.write_bytes(bytes(data))
-    message = _raises(root, "camera 1", "42", "SIMPLE_PINHOLE", "OPENCV")
+    message = _raises(root, "camera 1", "42", "SIMPLE_PINHOLE", "OPENCV", capsys=capsys)
     assert message.startswith(str(path))
 
 
-def test_unsupported_camera_model_in_a_capture(colmap_bin, tmp_path):
+def test_unsupported_camera_model_in_a_capture(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "fisheye")
     path = root / "sparse" / "0" / "cameras.bin"
     cam = read_cameras(path)[1]
     write_cameras(path, [ColmapCamera(1, "OPENCV_FISHEYE", cam.width, cam.height, np.r_[cam.params, 0.1, 0, 0, 0])])
-    message = _raises(root, "camera 1", "OPENCV_FISHEYE", "SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV")
+    message = _raises(root, "camera 1", "OPENCV_FISHEYE", "SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV", capsys=capsys)
     assert message.startswith(str(path))
 
 
-def test_image_missing_from_images_dir(colmap_bin, tmp_path):
+def test_image_missing_from_images_dir(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "missing")
     victim = sorted((root / "images").iterdir())[3]
     victim.unlink()
-    message = _raises(root, victim.name, "missing", str(victim))
+    message = _raises(root, victim.name, "missing", str(victim), capsys=capsys)
     assert message.startswith(str(root / "sparse" / "0" / "images.bin"))
 
 
-def test_image_with_unknown_camera_id(colmap_bin, tmp_path):
+def test_image_with_unknown_camera_id(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "camid")
     path = root / "sparse" / "0" / "images.bin"
     images = read_images(path)
     images[2].camera_id = 9
     write_images(path, images)
-    message = _raises(root, "camera 9", "cameras.bin", "[1]", images[2].name)
+    message = _raises(root, "camera 9", "cameras.bin", "[1]", images[2].name, capsys=capsys)
     assert message.startswith(str(path))
 
 
 @pytest.mark.parametrize("field, index", [("qvec", 1), ("tvec", 6)])
-def test_non_finite_pose(colmap_bin, tmp_path, field, index):
+def test_non_finite_pose(colmap_bin, tmp_path, field, index, capsys):
     root = _text_capture(colmap_bin, tmp_path / field)
     path = root / "sparse" / "0" / "images.txt"
     lines = path.read_text().splitlines()
@@ -497,28 +497,28 @@ def test_non_finite_pose(colmap_bin, tmp_path, field, index):
     tokens[index] = "nan"
     lines[first] = " ".join(tokens)
     path.write_text("\n".join(lines) + "\n")
-    message = _raises(root, field, "non-finite", "image 1")
+    message = _raises(root, field, "non-finite", "image 1", capsys=capsys)
     assert message.startswith(str(path))
 
 
-def test_zero_quaternion(colmap_bin, tmp_path):
+def test_zero_quaternion(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "q0")
     path = root / "sparse" / "0" / "images.bin"
     images = read_images(path)
     images[1].qvec = np.zeros(4)
     write_images(path, images)
-    assert _raises(root, "qvec", "non-zero quaternion").startswith(str(path))
+    assert _raises(root, "qvec", "non-zero quaternion", capsys=capsys).startswith(str(path))
 
 
-def test_zero_images(colmap_bin, tmp_path):
+def test_zero_images(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "none")
     path = root / "sparse" / "0" / "images.bin"
     write_images(path, [])
-    assert _raises(root, "no images", "at least one").startswith(str(path))
+    assert _raises(root, "no images", "at least one", capsys=capsys).startswith(str(path))
 
 
 @pytest.mark.parametrize("name", ["cameras.bin", "images.bin", "points3D.bin"])
-def test_truncated_binary_files(colmap_bin, tmp_path, name):
+def test_truncated_binary_files(colmap_bin, tmp_path, name, capsys):
     """Cut anywhere (in a count, inside a record, inside a name or a track), a binary file is a clear
     DatasetFormatError naming it, never a struct.error."""
     root = _copy_capture(colmap_bin, tmp_path / "cut")
@@ -528,29 +528,29 @@ def test_truncated_binary_files(colmap_bin, tmp_path, name):
         if cut >= len(data):
             continue
         path.write_bytes(data[:cut])
-        message = _raises(root, "truncated")
+        message = _raises(root, "truncated", capsys=capsys)
         assert message.startswith(str(path)), message
     path.write_bytes(data + b"\x00\x01")  # and bytes after the last record
-    assert _raises(root, "after the last record").startswith(str(path))
+    assert _raises(root, "after the last record", capsys=capsys).startswith(str(path))
 
 
-def test_malformed_text_lines(colmap_bin, tmp_path):
+def test_malformed_text_lines(colmap_bin, tmp_path, capsys):
     root = _text_capture(colmap_bin, tmp_path / "txt")
     cams = root / "sparse" / "0" / "cameras.txt"
     good = cams.read_text()
     cams.write_text(good.replace(" PINHOLE 24 20 ", " PINHOLE 24 twenty "))
-    assert _raises(root, "line 4", "CAMERA_ID MODEL WIDTH HEIGHT").startswith(str(cams))
+    assert _raises(root, "line 4", "CAMERA_ID MODEL WIDTH HEIGHT", capsys=capsys).startswith(str(cams))
     cams.write_text(good.rstrip("\n").rsplit(" ", 1)[0] + "\n")  # a parameter short
-    assert _raises(root, "3 parameters, expected 4").startswith(str(cams))
+    assert _raises(root, "3 parameters, expected 4", capsys=capsys).startswith(str(cams))
     cams.write_text(good)
     images = root / "sparse" / "0" / "images.txt"
     lines = images.read_text().splitlines()
     lines[5] = lines[5] + " 1.0"  # keypoints not in triples
     images.write_text("\n".join(lines) + "\n")
-    assert _raises(root, "line 6", "triples").startswith(str(images))
+    assert _raises(root, "line 6", "triples", capsys=capsys).startswith(str(images))
 
 
-def test_images_of_different_sizes(colmap_bin, tmp_path):
+def test_images_of_different_sizes(colmap_bin, tmp_path, capsys):
     root = _copy_capture(colmap_bin, tmp_path / "sizes")
     sparse = root / "sparse" / "0"
     cam = read_cameras(sparse / "cameras.bin")[1]
@@ -560,7 +560,7 @@ def test_images_of_different_sizes(colmap_bin, tmp_path):
     write_images(sparse / "images.bin", images)
     Image.new("RGB", (30, 20)).save(root / "images" / images[4].name)
     first = sorted(im.name for im in images.values())[0]
-    message = _raises(root, images[4].name, first, "30x20", "24x20", "one size")
+    message = _raises(root, images[4].name, first, "30x20", "24x20", "one size", capsys=capsys)
     assert message.startswith(str(sparse / "images.bin"))
 
 
