@@ -87,20 +87,26 @@ def check_group_choices(argv: Sequence[str], conf_dir: str | Path) -> None:
 
 
 def check_sweep_values(argv: Sequence[str]) -> None:
-    """Values that Hydra's sweeper resolves before any job starts, where an error would be Hydra's traceback
-    and exit status 1: ``seeds=K`` (the experiments' ``seed: ${nerf_lab.seed_list:${seeds}}``)."""
+    """Values that Hydra's sweeper or launcher reads before any job starts, where an error would be Hydra's
+    traceback and exit status 1: ``seeds=K`` (the experiments' ``seed: ${nerf_lab.seed_list:${seeds}}``) and
+    joblib's ``hydra.launcher.n_jobs``."""
     import yaml
 
+    from nerf_lab.launchers import joblib_workers, usable_cores
     from nerf_lab.resolvers import seed_list
 
     for arg in argv:
         key, eq, value = arg.partition("=")
-        if eq and key.lstrip("+") == "seeds":
-            try:
-                parsed = yaml.safe_load(value)
-            except yaml.YAMLError:
-                parsed = value
+        if not eq:
+            continue
+        try:
+            parsed = yaml.safe_load(value)
+        except yaml.YAMLError:
+            parsed = value
+        if key.lstrip("+") == "seeds":
             seed_list(parsed)
+        elif key.lstrip("+") == "hydra.launcher.n_jobs" and "," not in value:
+            joblib_workers(parsed, usable_cores())
 
 
 class RunDirCheck(Callback):

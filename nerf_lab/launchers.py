@@ -45,9 +45,9 @@ def joblib_workers(n_jobs: Any, cores: int) -> int:
     one, ...; None is 1."""
     if n_jobs is None:
         return 1
-    n_jobs = int(n_jobs)
-    if n_jobs == 0:
-        raise UserInputError("hydra.launcher.n_jobs=0: expected a number of parallel jobs >= 1, or -1 (all cores)")
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
+        raise UserInputError(f"hydra.launcher.n_jobs={n_jobs}: expected a number of parallel jobs >= 1, or -1 "
+                             "(all cores), -2 (all but one), ...")
     return max(1, cores + 1 + n_jobs) if n_jobs < 0 else n_jobs
 
 

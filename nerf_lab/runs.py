@@ -46,10 +46,7 @@ def resolve_checkpoint(path: str | Path, checkpoint: str | Path | None = None) -
 def load_run_config(run_dir: str | Path) -> DictConfig:
     """The run's recipe (``.hydra/config.yaml``) with ``paths.output_dir`` pointing at the run dir."""
     run_dir = Path(run_dir)
-    recipe = run_dir / ".hydra" / "config.yaml"
-    if not recipe.is_file():
-        raise UserInputError(f"{run_dir} is not a run dir: no .hydra/config.yaml")
-    cfg = OmegaConf.load(recipe)
+    cfg = OmegaConf.load(run_dir / ".hydra" / "config.yaml")  # resolve_checkpoint has checked it is there
     cfg.paths.output_dir = str(run_dir)
     return cfg
 
@@ -66,10 +63,9 @@ def file_digest(path: str | Path, length: int = 16) -> str:
 def read_checkpoint(path: str | Path) -> dict:
     """The contents of a Lightning ``.ckpt`` (read with ``weights_only=True``, on the CPU). A file that is
     missing, not a checkpoint (a text file, random bytes, another pickle) or holds no ``state_dict`` of
-    tensors is one :class:`UserInputError` naming the file, what was expected and what was found."""
+    tensors is one :class:`UserInputError` naming the file, what was expected and what was found (its callers
+    have checked that the file is there)."""
     path = Path(path)
-    if not path.is_file():
-        raise UserInputError(f"{path}: no such checkpoint")
     import warnings
 
     try:

@@ -33,6 +33,8 @@ class Case:
 
 #: A run dir as far as resuming reads it before loading: its recipe and a checkpoint file.
 FAKE_RUN = {"run/.hydra/config.yaml": "seed: 0\n", "run/checkpoints/last.ckpt": "not read before the check\n"}
+#: A poses file of one view (what nerf_lab.render reads before the run).
+POSES = '{"camera_angle_x": 0.7, "w": 8, "h": 8, "frames": [{"transform_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]]}]}'
 #: A finished run's metrics.json that says it failed (what the resolvers read).
 FAILED_RUN = {"failed/metrics.json": '{"status": "failed", "error": "out of memory"}\n'}
 
@@ -87,6 +89,51 @@ CASES = [
          "a real capture's reader (data=llff, colmap, nerfstudio) needs data.root, the capture's dir"),
     Case("data.root and data.scene", ["train.py", "data.root={tmp}"],
          "give exactly one of data.root (a scene dir) or data.scene (a simulated scene)"),
+    Case("contrast gain", ["train.py", "preprocess=contrast", "preprocess.gain=0"], "preprocess.gain must be > 0, got 0"),
+    Case("contrast gain nan", ["train.py", "preprocess=contrast", "preprocess.gain=.nan"],
+         "preprocess.gain must be a finite number, got '.nan'"),
+    Case("contrast evaluate_in", ["train.py", "preprocess=contrast", "preprocess.evaluate_in=foo"],
+         "preprocess.evaluate_in must be one of original, enhanced, got 'foo'"),
+    Case("contrast that clips every pixel", ["train.py", "preprocess=contrast", "preprocess.gain=100", "preprocess.bias=5"],
+         "preprocess.gain=100.0, preprocess.bias=5.0 (bias_scale 1.0) clips every pixel of the training images"),
+    Case("a batch larger than the scene", ["train.py", "data.batch_size=100000000"],
+         "data.batch_size=100000000: expected at most the 409600 training rays (100 views of 64x64 pixels); lower it "
+         "or raise data.resolution"),
+    Case("a patch larger than the images", ["train.py", "loss=ssim", "data.batch_mode=patches", "data.patch_size=1000"],
+         "data.patch_size=1000: expected at most 64, the training images' smaller side (64x64 pixels); lower it or "
+         "raise data.resolution"),
+    Case("threads=abc", ["train.py", "threads=abc"], "threads=abc: expected auto or a whole number >= 1"),
+    Case("joblib n_jobs=0", ["train.py", "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=0", "seed=0,1"],
+         "hydra.launcher.n_jobs=0: expected a number of parallel jobs >= 1, or -1 (all cores), -2 (all but one), ..."),
+    Case("auto near for a scene dir", ["train.py", "data=blender", "data.root={tmp}", "data.near=auto"],
+         "data.near=auto needs a simulated scene (data.scene); set it for data.root"),
+    Case("the wall time of a run that is not there", ["train.py", "trainer.max_time=${nerf_lab.train_wall_time:{tmp}/nowhere}"],
+         "{tmp}/nowhere: no metrics.json (has that run finished?)"),
+    Case("the wall time of a failed run", ["train.py", "trainer.max_time=${nerf_lab.train_wall_time:{tmp}/failed}"],
+         "{tmp}/failed/metrics.json: that run failed (out of memory)", FAILED_RUN),
+    Case("a report over a broken metrics.json", ["-m", "nerf_lab.report", "{tmp}/broken", "--table"],
+         "{tmp}/broken/metrics.json: not valid JSON (Expecting value: line 1 column 12 (char 11))",
+         {"broken/metrics.json": '{"status": '}),
+    Case("curves of a run without validation rows", ["-m", "nerf_lab.report.curves", "{tmp}/run"],
+         "{tmp}/run/logs/metrics.csv: no validation rows with val/psnr and time/train_step_s",
+         {"run/logs/metrics.csv": "step,train/loss\n1,0.5\n"}),
+    Case("a data check option the reader lacks", ["-m", "nerf_lab.data.check", "llff", "{tmp}", "foo=1"],
+         "foo=1: expected option=value with option one of factor, llffhold, bd_factor, recentre, resolution (the llff "
+         "reader's)"),
+    Case("a data check background", ["-m", "nerf_lab.data.check", "blender", "{tmp}", "background=[2,0,0]"],
+         "background=[2, 0, 0]: expected [r, g, b] with each in [0, 1]"),
+    # the simulator
+    Case("simulate: an unknown spec key", ["-m", "nerf_lab.simulate", "out={tmp}/sim", "+scene.colour=1"],
+         "invalid scene spec: unknown key 'colour' in scene spec (allowed: name, description, seed, effects, ambient, "
+         "background, objects, lights, cameras, media, noise, antialiasing, volume)"),
+    Case("simulate: a bad value", ["-m", "nerf_lab.simulate", "out={tmp}/sim", "scene.cameras.views.train=-1"],
+         "invalid scene spec: cameras.views.train: must be >= 0, got -1"),
+    # rendering a saved run
+    Case("render: a checkpoint that is not there", ["-m", "nerf_lab.render", "{tmp}/x.ckpt", "{tmp}/poses.json"],
+         "{tmp}/x.ckpt: no such checkpoint", {"poses.json": POSES}),
+    Case("render: a dir that is not a run", ["-m", "nerf_lab.render", "{tmp}/empty", "{tmp}/poses.json"],
+         "{tmp}/empty is not a run dir: no .hydra/config.yaml",
+         {"poses.json": POSES, "empty/notes.txt": "x"}),
     Case("precrop_frac", ["train.py", "data.precrop_frac=0"],
          "need data.precrop_steps >= 0 (or auto), 0 < data.precrop_frac <= 1 and data.precrop_seconds > 0 or null, "
          "got 500, 0, None"),
@@ -96,9 +143,105 @@ CASES = [
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
 def test_a_user_error_is_one_line_and_exit_status_2(case, tmp_path, capsys, scene_cache):
     command, message = case.prepared(tmp_path)
-    status, err = run_command_line([*command, f"hydra.run.dir={tmp_path}/out", f"hydra.sweep.dir={tmp_path}/sweep"],
-                                   capsys)
+    if command[0] == "train.py":
+        command += [f"hydra.run.dir={tmp_path}/out", f"hydra.sweep.dir={tmp_path}/sweep"]
+    status, err = run_command_line(command, capsys)
     assert status == 2, err[-3000:]
     assert "Traceback" not in err, err[-3000:]
     assert err.splitlines()[-1] == f"error: {message}"
     assert not (tmp_path / "out" / "metrics.json").exists() and not (tmp_path / "sweep").exists()
+
+
+# ------------------------------------------------------------------------------ errors about a saved run
+
+@pytest.fixture(scope="module")
+def saved_run(tmp_path_factory, scene_cache) -> Path:
+    """A tiny trained run of the default scene (recipe, checkpoints/last.ckpt): what nerf_lab.render, a
+    resumed run and a distillation read."""
+    from conftest import TINY, run_with_recipe
+
+    out = tmp_path_factory.mktemp("saved") / "run"
+    run_with_recipe([*TINY, "trainer.max_steps=2", "system.lpips_nets=[]", "system.turntable_frames=0"], out,
+                    scene_cache)
+    return out
+
+
+def _checkpoint(path: Path, contents) -> Path:
+    import torch
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(contents, path)
+    return path
+
+
+def _copy_run(run: Path, to: Path) -> Path:
+    import shutil
+
+    shutil.copytree(run / ".hydra", to / ".hydra")
+    (to / "checkpoints").mkdir()
+    return to
+
+
+def _saved_run_cases(run: Path, tmp: Path) -> list[tuple[str, list[str], str]]:
+    """(name, command, message) for mistakes made with a saved run; files made in ``tmp``."""
+    import torch
+
+    state = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["state_dict"]
+    (tmp / "poses.json").write_text(POSES)
+    listed = _copy_run(run, tmp / "listed")
+    _checkpoint(listed / "checkpoints" / "last.ckpt", [1, 2, 3])
+    mapped = _copy_run(run, tmp / "mapped")
+    _checkpoint(mapped / "checkpoints" / "last.ckpt", {"state_dict": [1]})
+    other = _copy_run(run, tmp / "other")
+    _checkpoint(other / "checkpoints" / "last.ckpt", {"state_dict": {"field.weight": torch.zeros(2)}})
+    unreadable = _copy_run(run, tmp / "unreadable")
+    (unreadable / "checkpoints" / "last.ckpt").symlink_to("/proc/self/mem")  # a file whose read fails, even as root
+    weights_only = _checkpoint(_copy_run(run, tmp / "weights") / "checkpoints" / "w.ckpt", {"state_dict": state})
+    mismatched = _checkpoint(_copy_run(run, tmp / "mismatched") / "checkpoints" / "m.ckpt",
+                             {"state_dict": {"field.weight": torch.zeros(2)}, "optimizer_states": [{}], "global_step": 2,
+                              "loops": {}, "lr_schedulers": []})
+    render = ["-m", "nerf_lab.render"]
+    return [
+        ("render: --path spiral of an object scene", [*render, str(run), "--path", "spiral", "--frames", "2"],
+         "--path spiral is LLFF's path for a forward-facing capture (data=llff, colmap or nerfstudio); use --path "
+         "orbit for this run's scene"),
+        ("render: a checkpoint holding a list", [*render, str(listed), str(tmp / "poses.json")],
+         f"{listed / 'checkpoints' / 'last.ckpt'}: not a Lightning checkpoint (expected a dict with 'state_dict', "
+         "found a list)"),
+        ("render: a state_dict that is not a mapping", [*render, str(mapped), str(tmp / "poses.json")],
+         f"{mapped / 'checkpoints' / 'last.ckpt'}: not a Lightning checkpoint (expected 'state_dict' to map names to "
+         "tensors, found a list)"),
+        ("render: weights of another model", [*render, str(other), str(tmp / "poses.json")],
+         f"{other / 'checkpoints' / 'last.ckpt'} does not fit its run's config: "),
+        ("render: an unreadable checkpoint", [*render, str(unreadable), str(tmp / "poses.json")],
+         f"{unreadable / 'checkpoints' / 'last.ckpt'}: cannot read the checkpoint ("),
+        ("resume: a weights-only checkpoint", ["train.py", f"ckpt_path={weights_only}"],
+         f"ckpt_path={weights_only}: holds weights only (no optimizer_states/global_step)"),
+        ("resume: a checkpoint of another model", ["train.py", f"ckpt_path={mismatched}"],
+         f"ckpt_path={mismatched} does not fit the resumed run's config: "),
+        ("distill: a teacher of another scene", ["train.py", "model=small", "distill=teacher", f"distill.teacher={run}",
+                                                 "data.scene=thin"],
+         f"teacher {run} trained on another scene than this run: the simulated scenes differ (spec hash "),
+        ("DDP with novel rays", ["train.py", "model=small", "trainer=ddp", "trainer.devices=2", "distill=teacher",
+                                 f"distill.teacher={run}"],
+         "distill.novel_fraction=0.25 is not supported with 2 DDP processes (each would draw the same novel rays); "
+         "use distill.novel_fraction=0 or trainer.devices=1"),
+    ]
+
+
+SAVED_RUN_CASES = ["render: --path spiral of an object scene", "render: a checkpoint holding a list",
+                   "render: a state_dict that is not a mapping", "render: weights of another model",
+                   "render: an unreadable checkpoint", "resume: a weights-only checkpoint",
+                   "resume: a checkpoint of another model", "distill: a teacher of another scene", "DDP with novel rays"]
+
+
+@pytest.mark.parametrize("name", SAVED_RUN_CASES)
+def test_a_mistake_with_a_saved_run_is_one_line(name, saved_run, tmp_path, capsys):
+    cases = {n: (command, message) for n, command, message in _saved_run_cases(saved_run, tmp_path)}
+    command, message = cases[name]
+    if command[0] == "train.py":
+        command = [*command, f"hydra.run.dir={tmp_path}/out"]
+    status, err = run_command_line(command, capsys)
+    assert status == 2, err[-3000:]
+    assert "Traceback" not in err, err[-3000:]
+    assert err.splitlines()[-1].startswith(f"error: {message}"), err.splitlines()[-1]

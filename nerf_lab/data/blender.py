@@ -243,8 +243,8 @@ def target_size(height: int, width: int, resolution: int | None) -> tuple[int, i
     """(H, W) scaled so that the width is ``resolution`` (aspect kept); unchanged when None."""
     if resolution is None:
         return height, width
-    if resolution < 1:
-        raise ValueError(f"resolution must be a positive width in pixels, got {resolution}")
+    if isinstance(resolution, bool) or not isinstance(resolution, int) or resolution < 1:
+        raise UserInputError(f"data.resolution must be a width in pixels, a whole number >= 1 or null, got {resolution!r}")
     return max(1, round(height * resolution / width)), resolution
 
 

@@ -81,11 +81,28 @@ class Capture:
     source: Path | None = None
 
 
+def whole_number(key: str, value, low: int, allow_none: bool = False) -> int | None:
+    """``value`` as an int >= ``low`` (None passes when ``allow_none``), else a :class:`UserInputError` naming
+    ``key``: a reader option from the command line may be any YAML value (``abc``, ``1.5``, ``true``)."""
+    if value is None and allow_none:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value or value in (
+            float("inf"), float("-inf")) or int(value) != value or value < low:
+        raise UserInputError(f"{key} must be a whole number >= {low}{' or null' if allow_none else ''}, got {value!r}")
+    return int(value)
+
+
+def dir_name(key: str, value) -> str | None:
+    """A dir option (``images_dir=images_4``; ``sparse_dir=0`` arrives from YAML as the integer 0) as a string."""
+    if value is None or isinstance(value, (str, int)) and not isinstance(value, bool):
+        return None if value is None else str(value)
+    raise UserInputError(f"{key} must be a dir name, got {value!r}")
+
+
 def holdout_split(n: int, every: int = 8) -> dict[str, list[int]]:
     """LLFF's split (``data.llffhold``): every ``every``-th view (0, every, 2·every, …) held out for testing
     and validation, the others trained on; ``every`` = 0 trains and tests on all views."""
-    if every < 0:
-        raise UserInputError(f"data.llffhold must be >= 0, got {every}")
+    every = whole_number("data.llffhold", every, 0)
     test = list(range(0, n, every)) if every > 0 else list(range(n))
     train = [k for k in range(n) if k not in set(test)] if every > 0 else list(range(n))
     return {"train": train, "val": list(test), "test": list(test)}

@@ -66,7 +66,13 @@ def check(fmt: str, root: str | Path, words: list[str], pixels: bool = True) -> 
     if fmt == "blender":
         from nerf_lab.data.blender import load_split
 
+        from nerf_lab.errors import UserInputError
+
         options = _options(words, ["resolution", "background"], fmt)
+        background = options.get("background", [1.0, 1.0, 1.0])
+        if not (isinstance(background, list) and len(background) == 3 and all(
+                isinstance(c, (int, float)) and not isinstance(c, bool) and 0 <= c <= 1 for c in background)):
+            raise UserInputError(f"background={background!r}: expected [r, g, b] with each in [0, 1]")
         lines = [f"{root}: a Blender-format scene"]
         for split in ("train", "val", "test"):
             views = load_split(root, split, **options)

@@ -40,7 +40,9 @@ from nerf_lab.data.captures import (
     holdout_split,
     normalise_orbit,
     similarity,
+    dir_name,
     similarity_scale,
+    whole_number,
 )
 from nerf_lab.errors import UserInputError
 
@@ -644,6 +646,9 @@ def read_colmap(root: str | Path, llffhold: int = 8, images_dir: str = "images",
         truncated or malformed file.
     """
     root = Path(root)
+    images_dir, sparse_dir = dir_name("data.reader.images_dir", images_dir), dir_name("data.reader.sparse_dir", sparse_dir)
+    llffhold = whole_number("data.llffhold", llffhold, 0)
+    scene_type = None if scene_type is None else str(scene_type)  # data.scene_type=360 arrives as an integer
     if not root.is_dir():
         what = "is a file, not" if root.exists() else "not found, expected"
         raise DatasetFormatError(f"{root}: {what} a COLMAP capture dir (holding {images_dir}/ and sparse/0/ with "

@@ -31,7 +31,7 @@ from nerf_lab.data.blender import (
     read_image,
     read_transforms,
 )
-from nerf_lab.data.captures import Capture, check_finite, classify_scene, holdout_split, similarity
+from nerf_lab.data.captures import Capture, check_finite, classify_scene, holdout_split, similarity, whole_number
 from nerf_lab.errors import UserInputError
 
 __all__ = ["IMAGE_SUFFIXES", "average_pose", "classify_scene", "read_llff", "write_llff"]
@@ -86,10 +86,10 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
             expected.
         ValueError: ``factor`` < 1, ``bd_factor`` <= 0 or ``llffhold`` < 0 (arguments, not files).
     """
-    if factor is not None and (isinstance(factor, bool) or int(factor) != factor or factor < 1):
-        raise UserInputError(f"data.factor must be a whole number >= 1 or null, got {factor!r}")
-    if not bd_factor > 0:
-        raise UserInputError(f"data.bd_factor must be > 0, got {bd_factor!r}")
+    factor = whole_number("data.factor", factor, 1, allow_none=True)
+    if isinstance(bd_factor, bool) or not isinstance(bd_factor, (int, float)) or not 0 < bd_factor < float("inf"):
+        raise UserInputError(f"data.bd_factor must be a finite number > 0, got {bd_factor!r}")
+    llffhold = whole_number("data.llffhold", llffhold, 0)
     root = Path(root)
     pb_path = root / _POSES_BOUNDS
     if not root.exists():

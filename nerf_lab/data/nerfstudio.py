@@ -52,6 +52,7 @@ from nerf_lab.data.captures import (
     normalise_orbit,
     similarity,
     similarity_scale,
+    whole_number,
 )
 from nerf_lab.errors import UserInputError
 
@@ -121,12 +122,12 @@ def read_nerfstudio(root: str | Path, llffhold: int = 8, scene_type: str = "auto
             no ``w``/``h`` and an unreadable image; images of different sizes; a ``w``/``h`` that is not the
             image file's size; a non-perspective ``camera_model`` or ``k4`` ≠ 0; a bad split list or
             ``applied_transform``.
-        ValueError: ``scene_type`` or ``llffhold`` out of range (a config error, not a data one).
+        UserInputError: ``scene_type`` or ``llffhold`` out of range (a config error, not a data one).
     """
+    scene_type = str(scene_type)  # data.scene_type=360 arrives as an integer
     if scene_type not in ("auto", "forward", "360"):
         raise UserInputError(f"data.scene_type must be auto, forward or 360 for a nerfstudio capture, got {scene_type!r}")
-    if llffhold < 0:
-        raise UserInputError(f"data.llffhold must be >= 0, got {llffhold}")
+    llffhold = whole_number("data.llffhold", llffhold, 0)
     path, meta = _load_json(root)
     folder = path.parent
     frames = _frames(meta, path)

@@ -17,12 +17,16 @@ import numpy as np
 import pytest
 import torch
 from blender_layout import CAMERA_ANGLE_X, write_sphere_scene
-from conftest import ROOT
+from conftest import ROOT, reader_error
 from PIL import Image
 
 from nerf_lab.cameras import orbit_poses
-from nerf_lab.cli import user_error
 from nerf_lab.data.blender import DatasetFormatError, load_split, read_transforms
+
+#: /proc/self/mem opens as a regular file, but reading it at offset 0 fails (EIO) even as root: a file that
+#: exists and cannot be read, where chmod would not stop root.
+UNREADABLE = Path("/proc/self/mem")
+needs_unreadable = pytest.mark.skipif(not UNREADABLE.is_file(), reason="needs Linux's /proc/self/mem")
 
 
 @pytest.fixture
@@ -44,26 +48,24 @@ def _write(root: Path, meta, split: str = "train") -> Path:
     return path
 
 
-def _fails(root: Path, pattern: str, split: str = "train", **kwargs) -> DatasetFormatError:
-    """load_split raises a one-line DatasetFormatError matching ``pattern`` (a regex)."""
-    with pytest.raises(DatasetFormatError) as info:
-        load_split(root, split, **kwargs)
-    message = str(info.value)
+def _fails(root: Path, pattern: str, capsys, *options: str) -> str:
+    """``python -m nerf_lab.data.check blender ROOT [options]`` (train, val then test split) exits with status 2
+    and one line ``error: <message>``, the message matching ``pattern`` (a regex); returns the message."""
+    message = reader_error("blender", root, *options, capsys=capsys)
     assert re.search(pattern, message), message
-    assert "\n" not in message
-    return info.value
+    return message
 
 
 # -- 1. the data dir ------------------------------------------------------------------------------------------
 
-def test_missing_data_dir_names_it_and_the_file_expected(tmp_path):
+def test_missing_data_dir_names_it_and_the_file_expected(tmp_path, capsys):
     _fails(tmp_path / "nowhere", re.escape(f"{tmp_path / 'nowhere'}: data dir not found (expected a "
-                                           "Blender-format scene dir holding transforms_train.json)"))
+                                           "Blender-format scene dir holding transforms_train.json)"), capsys)
 
 
-def test_data_root_pointing_at_a_file(scene):
+def test_data_root_pointing_at_a_file(scene, capsys):
     _fails(scene / "transforms_train.json", r"transforms_train.json: is a file, not a data dir \(expected a "
-                                            r"Blender-format scene dir holding transforms_train.json\)")
+                                            r"Blender-format scene dir holding transforms_train.json\)", capsys)
 
 
 # -- 2. the transforms json -------------------------------------------------------------------------------------
@@ -85,6 +87,8 @@ def _drop(key):
 TRANSFORMS_CASES = {
     "not_json": (lambda m: '{"camera_angle_x": 0.69, "frames": [', r"transforms_train.json: not valid JSON \(Expecting"),
     "not_utf8": (lambda m: b"\xff\xfe\x00\xd8garbage\x89", r"transforms_train.json: not valid JSON"),
+    "latin1_text": (lambda m: b'{"camera_angle_x": 0.69, "frames": "caf\xe9"}',
+                    r"transforms_train.json: not valid JSON \(the file is not UTF-8 text\)$"),
     "top_level_list": (lambda m: [m], r"transforms_train.json: expected a JSON object with 'camera_angle_x' and "
                                       r"'frames' at the top level, got a list of 1"),
     "top_level_number": (lambda m: "3", r"expected a JSON object .* got the number 3"),
@@ -116,24 +120,38 @@ TRANSFORMS_CASES = {
 
 
 @pytest.mark.parametrize("case", list(TRANSFORMS_CASES))
-def test_bad_transforms_json(scene, case):
+def test_bad_transforms_json(scene, capsys, case):
     change, pattern = TRANSFORMS_CASES[case]
     _write(scene, change(_meta(scene)))
-    err = _fails(scene, pattern)
-    assert str(scene / "transforms_train.json") in str(err)
-    assert err.__cause__ is None  # decoder errors are not chained in: one line, no traceback
+    message = _fails(scene, pattern, capsys)  # one line, no traceback: the decoder's errors are not chained in
+    assert message.startswith(f"{scene / 'transforms_train.json'}: "), message
 
 
-def test_missing_transforms_json_says_what_a_scene_holds(scene):
-    (scene / "transforms_val.json").unlink()
+def test_missing_transforms_json_says_what_a_scene_holds(scene, capsys):
+    (scene / "transforms_val.json").unlink()  # the train split before it reads
     _fails(scene, r"transforms_val.json: file not found \(a Blender-format scene dir holds transforms_train.json, "
-                  r"transforms_val.json and transforms_test.json\)", split="val")
+                  r"transforms_val.json and transforms_test.json\)", capsys)
 
 
-def test_transforms_json_that_is_a_directory(scene):
+def test_transforms_json_that_is_a_directory(scene, capsys):
     (scene / "transforms_val.json").unlink()
     (scene / "transforms_val.json").mkdir()
-    _fails(scene, r"transforms_val.json: is a directory, expected a transforms JSON file", split="val")
+    _fails(scene, r"transforms_val.json: is a directory, expected a transforms JSON file", capsys)
+
+
+def test_transforms_json_that_is_not_a_regular_file(scene, capsys):
+    """A fifo (or device) of that name exists but is neither a dir nor a file."""
+    (scene / "transforms_test.json").unlink()
+    os.mkfifo(scene / "transforms_test.json")
+    assert reader_error("blender", scene, capsys=capsys) == f"{scene / 'transforms_test.json'}: file not found"
+
+
+@needs_unreadable
+def test_transforms_json_that_cannot_be_read(scene, capsys):
+    (scene / "transforms_val.json").unlink()
+    (scene / "transforms_val.json").symlink_to(UNREADABLE)
+    assert reader_error("blender", scene, capsys=capsys) == (
+        f"{scene / 'transforms_val.json'}: cannot read the file (Input/output error)")
 
 
 # -- 3. frames: images and poses --------------------------------------------------------------------------------
@@ -208,10 +226,10 @@ POSE_CASES = {
 
 
 @pytest.mark.parametrize("case", list(POSE_CASES))
-def test_bad_frame(scene, case):
+def test_bad_frame(scene, capsys, case):
     change, pattern = POSE_CASES[case]
     _write(scene, change(_meta(scene)))
-    _fails(scene, pattern)
+    _fails(scene, pattern, capsys)
 
 
 def test_poses_within_tolerance_still_load(scene):
@@ -226,10 +244,10 @@ def test_poses_within_tolerance_still_load(scene):
     torch.testing.assert_close(views.poses[1], torch.tensor(meta["frames"][1]["transform_matrix"], dtype=torch.float32))
 
 
-def test_missing_image_names_frame_and_path(scene):
+def test_missing_image_names_frame_and_path(scene, capsys):
     (scene / "train" / "r_1.png").unlink()
     _fails(scene, r"transforms_train.json: frames\[1\]: image './train/r_1' not found at " + re.escape(
-        str((scene / "train" / "r_1.png").resolve())))
+        str((scene / "train" / "r_1.png").resolve())), capsys)
 
 
 @pytest.mark.skipif(not Path("/work/shared/data/mic/transforms_val.json").is_file(), reason="real scene not here")
@@ -241,10 +259,10 @@ def test_real_blender_scene_still_loads():
 
 # -- 4. images of mixed sizes ------------------------------------------------------------------------------------
 
-def test_images_of_mixed_sizes(scene):
+def test_images_of_mixed_sizes(scene, capsys):
     Image.new("RGBA", (6, 5), (10, 20, 30, 255)).save(scene / "train" / "r_1.png")
     _fails(scene, r"transforms_train.json: frames\[1\]: image " + re.escape(str((scene / "train" / "r_1.png").resolve()))
-           + r" is 6x5 pixels, but frames\[0\] \(r_0.png\) is 8x8: all images of a split must be one size")
+           + r" is 6x5 pixels, but frames\[0\] \(r_0.png\) is 8x8: all images of a split must be one size", capsys)
 
 
 # -- 5. images that do not decode ------------------------------------------------------------------------------
@@ -281,27 +299,75 @@ IMAGE_CASES = {
 
 
 @pytest.mark.parametrize("case", list(IMAGE_CASES))
-def test_undecodable_image_names_its_path(scene, case):
+def test_undecodable_image_names_its_path(scene, capsys, case):
+    """One line (no PIL traceback) naming the frame and the image."""
     make, pattern = IMAGE_CASES[case]
     path = (scene / "train" / "r_1.png").resolve()
     path.write_bytes(make(path))
-    err = _fails(scene, r"transforms_train.json: frames\[1\]: image " + re.escape(str(path)) + " " + pattern)
-    assert err.__cause__ is None and (err.__context__ is None or err.__suppress_context__)  # no PIL traceback
-    assert user_error(err) is err  # the CLI prints it as one line
+    _fails(scene, r"transforms_train.json: frames\[1\]: image " + re.escape(str(path)) + " " + pattern, capsys)
 
 
-def test_bad_depth_map_names_it(scene):
+@needs_unreadable
+def test_image_that_cannot_be_read(scene, capsys):
+    path = scene.resolve() / "test" / "r_0.png"
+    path.unlink()
+    path.symlink_to(UNREADABLE)
+    assert reader_error("blender", scene, capsys=capsys) == (
+        f"{scene / 'transforms_test.json'}: frames[0]: cannot read image {path} (Input/output error)")
+
+
+def _tiff_la(path: Path) -> None:
+    """An 8x8 gray+alpha TIFF with premultiplied ("associated") alpha, which Pillow opens in mode 'La' (Pillow
+    writes only unassociated alpha): header, one IFD, one uncompressed strip."""
+    data = bytes((7 * i) % 256 for i in range(8 * 8 * 2))
+    tags = [(256, 3, 1, 8), (257, 3, 1, 8), (258, 3, 2, 8 | 8 << 16), (259, 3, 1, 1), (262, 3, 1, 1),
+            (273, 4, 1, None), (277, 3, 1, 2), (278, 3, 1, 8), (279, 4, 1, len(data)), (284, 3, 1, 1),
+            (338, 3, 1, 1)]  # width, height, bits (8, 8), no compression, black is zero, strip at ..., 2 samples,
+    data_at = 8 + 2 + 12 * len(tags) + 4  # ... rows per strip, strip bytes, chunky, extra sample: associated alpha
+    ifd = struct.pack("<H", len(tags)) + b"".join(struct.pack("<HHII", tag, kind, count, data_at if value is None
+                                                              else value) for tag, kind, count, value in tags)
+    path.write_bytes(b"II*\x00" + struct.pack("<I", 8) + ifd + struct.pack("<I", 0) + data)
+
+
+@pytest.mark.parametrize("mode, write, expected", [
+    ("F", lambda p: Image.fromarray(np.full((8, 8), 0.5, np.float32)).save(p),
+     "has pixel mode 'F' (32-bit), expected 8- or 16-bit gray, gray+alpha, palette, RGB or RGBA"),
+    ("I", lambda p: Image.fromarray(np.full((8, 8), 70000, np.int32)).save(p),
+     "has pixel mode 'I' (32-bit), expected 8- or 16-bit gray, gray+alpha, palette, RGB or RGBA"),
+    ("La", _tiff_la, "has pixel mode 'La', which does not convert to RGBA (conversion from La to L not supported)"),
+])
+def test_image_in_a_pixel_mode_without_rgba(scene, capsys, mode, write, expected):
+    """A TIFF (a PNG in mode I is 16-bit gray) in a mode that has no RGBA meaning: one line naming the mode."""
+    path = scene.resolve() / "train" / "r_1.tif"
+    write(path)
+    assert Image.open(path).mode == mode
+    meta = _meta(scene)
+    meta["frames"][1]["file_path"] = "./train/r_1.tif"
+    _write(scene, meta)
+    message = reader_error("blender", scene, capsys=capsys)
+    assert message == f"{scene / 'transforms_train.json'}: frames[1]: image {path} {expected}"
+
+
+def test_bad_depth_map_names_it(scene, capsys):
     np.save(scene / "train" / "r_0_depth.npy", np.ones((8, 8), np.float32))
     (scene / "train" / "r_1_depth.npy").write_bytes(b"depth")
     _fails(scene, r"frames\[1\]: depth map .*r_1_depth.npy is not a .npy file, expected an array written by "
-                  r"numpy.save with its image's shape \(8, 8\)")
+                  r"numpy.save with its image's shape \(8, 8\)", capsys)
     (scene / "train" / "r_1_depth.npy").write_bytes(b"\x93NUMPY garbage")
-    _fails(scene, r"frames\[1\]: depth map .*r_1_depth.npy is not a readable .npy array \(")
+    _fails(scene, r"frames\[1\]: depth map .*r_1_depth.npy is not a readable .npy array \(", capsys)
     np.save(scene / "train" / "r_1_depth.npy", np.ones((4, 8), np.float32))
     _fails(scene, r"frames\[1\]: depth map .*r_1_depth.npy has shape \(4, 8\) \(float32\), expected numbers in "
-                  r"its image's shape \(8, 8\)")
+                  r"its image's shape \(8, 8\)", capsys)
     np.save(scene / "train" / "r_1_depth.npy", np.full((8, 8), 3.0, np.float32))
     torch.testing.assert_close(load_split(scene, "train").depths, torch.tensor([1.0, 3.0])[:, None, None].expand(2, 8, 8))
+
+
+@needs_unreadable
+def test_depth_map_that_cannot_be_read(scene, capsys):
+    depth = scene.resolve() / "val" / "r_0_depth.npy"
+    depth.symlink_to(UNREADABLE)
+    assert reader_error("blender", scene, capsys=capsys) == (
+        f"{scene / 'transforms_val.json'}: frames[0]: cannot read depth map {depth} (Input/output error)")
 
 
 # -- 6. image flavours that must load correctly ---------------------------------------------------------------------
@@ -401,13 +467,13 @@ def test_jpeg_named_jpg_loads(tmp_path):
 
 # -- 7. an empty split ------------------------------------------------------------------------------------------
 
-def test_empty_split_names_the_split_file(scene):
+def test_empty_split_names_the_split_file(scene, capsys):
     meta = _meta(scene, "val")
     meta["frames"] = []
     _write(scene, meta, "val")
     assert load_split(scene, "train").images.shape[0] == 2  # the other splits are fine
     _fails(scene, re.escape(f"{scene / 'transforms_val.json'}: field 'frames' is empty: expected at least one frame "
-                            "with a 'transform_matrix' (camera pose)") + "$", split="val")
+                            "with a 'transform_matrix' (camera pose)") + "$", capsys)
 
 
 # -- 8. render's poses file ------------------------------------------------------------------------------------------

@@ -3,13 +3,15 @@
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 import torch
 from blender_layout import CAMERA_ANGLE_X, write_sphere_scene
+from conftest import reader_error
 
 from nerf_lab.cameras import focal_from_fov
-from nerf_lab.data.blender import DatasetFormatError, load_split, read_image, resize_images, target_size
+from nerf_lab.data.blender import load_split, read_image, resize_images, target_size
 
 
 @pytest.fixture(scope="module")
@@ -29,19 +31,23 @@ def test_reads_resizes_and_scales_focal(lego_like):
     torch.testing.assert_close(black.images[0, 0, 0], torch.zeros(3))
 
 
-def test_missing_file_and_field_name_them(lego_like, tmp_path):
-    with pytest.raises(DatasetFormatError, match="transforms_train.json: file not found"):
-        load_split(tmp_path, "train")
+def test_missing_file_and_field_name_them(lego_like, tmp_path, capsys):
+    """``python -m nerf_lab.data.check blender`` reads train, val, then test: a scene whose train (and val) split
+    is fine (a small copy of the layout, 8x8) and lego_like's val (then test) file broken."""
+    assert re.search("transforms_train.json: file not found", reader_error("blender", tmp_path, capsys=capsys))
+    scene = write_sphere_scene(tmp_path / "scene", size=8, views={"train": 2, "val": 1, "test": 1})
+    good_val = (scene / "transforms_val.json").read_text()
     meta = json.loads((lego_like / "transforms_val.json").read_text())
     del meta["camera_angle_x"]
-    (tmp_path / "transforms_val.json").write_text(json.dumps(meta))
-    with pytest.raises(DatasetFormatError, match="transforms_val.json: missing field 'camera_angle_x'"):
-        load_split(tmp_path, "val")
+    (scene / "transforms_val.json").write_text(json.dumps(meta))
+    message = reader_error("blender", scene, "resolution=8", capsys=capsys)
+    assert re.search("transforms_val.json: missing field 'camera_angle_x'", message), message
+    (scene / "transforms_val.json").write_text(good_val)
     meta = json.loads((lego_like / "transforms_test.json").read_text())
     meta["frames"][0]["file_path"] = "./test/missing"
-    (tmp_path / "transforms_test.json").write_text(json.dumps(meta))
-    with pytest.raises(DatasetFormatError, match="image './test/missing' not found"):
-        load_split(tmp_path, "test")
+    (scene / "transforms_test.json").write_text(json.dumps(meta))
+    message = reader_error("blender", scene, "resolution=8", capsys=capsys)
+    assert re.search("image './test/missing' not found", message), message
 
 
 @pytest.mark.parametrize("resolution", [100, None, 1000])  # shrink, native size, enlarge

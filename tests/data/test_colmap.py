@@ -18,7 +18,7 @@ from conftest import reader_error
 
 from nerf_lab.cameras import focal_from_fov, rays_from_pose
 from nerf_lab.data import colmap
-from nerf_lab.data.blender import DatasetFormatError, read_image, read_transforms
+from nerf_lab.data.blender import read_image, read_transforms
 from nerf_lab.data.captures import apply_to_poses, holdout_split, similarity_scale
 from nerf_lab.data.colmap import (
     ColmapCamera,
@@ -170,16 +170,6 @@ def test_camera_intrinsics_per_model(model, params, intrinsics, distortion):
     k, d = camera_intrinsics(ColmapCamera(3, model, 640, 480, np.array(params, dtype=float)))
     assert k.dtype == np.float64 and np.array_equal(k, intrinsics)
     assert (d is None) if distortion is None else (d.shape == (5,) and np.array_equal(d, distortion))
-
-
-@pytest.mark.parametrize("model, n", [("OPENCV_FISHEYE", 8), ("FULL_OPENCV", 12), ("FOV", 5)])
-def test_unsupported_camera_models_are_refused(model, n):
-    params = np.ones(n)
-    with pytest.raises(DatasetFormatError) as err:
-        camera_intrinsics(ColmapCamera(7, model, 640, 480, params), "/x/sparse/0/cameras.bin")
-    message = str(err.value)
-    assert message.startswith("/x/sparse/0/cameras.bin: camera 7") and model in message
-    assert "SIMPLE_PINHOLE" in message and "OPENCV" in message and "\n" not in message
 
 
 # ------------------------------------------------------------------------- a simulated scene, read back
@@ -433,6 +423,10 @@ def _text_capture(colmap_bin: Path, dst: Path) -> Path:
 def test_missing_root_and_missing_model(tmp_path, capsys):
     message = _raises(tmp_path / "nowhere", "COLMAP capture dir", capsys=capsys)
     assert message.startswith(str(tmp_path / "nowhere"))
+    (tmp_path / "a_file").write_text("not a dir")
+    assert _raises(tmp_path / "a_file", capsys=capsys) == (
+        f"{tmp_path / 'a_file'}: is a file, not a COLMAP capture dir (holding images/ and sparse/0/ with "
+        f"cameras.bin/images.bin or .txt)")
     (tmp_path / "empty" / "images").mkdir(parents=True)
     message = _raises(tmp_path / "empty", "no COLMAP model", "cameras.bin/images.bin or .txt",
                       str(tmp_path / "empty" / "sparse" / "0"), capsys=capsys)
@@ -458,6 +452,25 @@ def test_unknown_camera_model_id(colmap_bin, tmp_path, capsys):
     path.write_bytes(bytes(data))
     message = _raises(root, "camera 1", "42", "SIMPLE_PINHOLE", "OPENCV", capsys=capsys)
     assert message.startswith(str(path))
+
+
+@pytest.mark.parametrize("model, n, detail", [
+    ("OPENCV_FISHEYE", 8, "has camera model 'OPENCV_FISHEYE', which nerf_lab does not support: expected one of "),
+    ("FULL_OPENCV", 12, "is FULL_OPENCV with rational distortion (k4, k5, k6 = [1.0, 1.0, 1.0]), expected k4 = k5 = "
+                        "k6 = 0: nerf_lab supports "),
+    ("FOV", 5, "has camera model 'FOV', which nerf_lab does not support: expected one of "),
+])
+def test_unsupported_camera_models_are_refused(colmap_bin, tmp_path, capsys, model, n, detail):
+    root = _copy_capture(colmap_bin, tmp_path / "c")
+    sparse = root / "sparse" / "0"
+    write_cameras(sparse / "cameras.bin", [ColmapCamera(7, model, W, H, np.ones(n))])
+    images = read_images(sparse / "images.bin")
+    for im in images.values():
+        im.camera_id = 7
+    write_images(sparse / "images.bin", images)
+    message = _raises(root, detail, "SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV",
+                      capsys=capsys)
+    assert message.startswith(f"{sparse / 'cameras.bin'}: camera 7 "), message
 
 
 def test_unsupported_camera_model_in_a_capture(colmap_bin, tmp_path, capsys):
@@ -562,6 +575,136 @@ def test_images_of_different_sizes(colmap_bin, tmp_path, capsys):
     first = sorted(im.name for im in images.values())[0]
     message = _raises(root, images[4].name, first, "30x20", "24x20", "one size", capsys=capsys)
     assert message.startswith(str(sparse / "images.bin"))
+
+
+def test_bad_scene_type_is_a_config_error(colmap_bin, capsys):
+    assert _raises(colmap_bin, capsys=capsys, scene_type="object") == (
+        "data.scene_type must be auto, forward or 360 for a COLMAP capture, got 'object'")
+
+
+@pytest.mark.parametrize("suffix", [".bin", ".txt"])
+def test_duplicate_ids(colmap_bin, tmp_path, capsys, suffix):
+    root = _text_capture(colmap_bin, tmp_path / "t") if suffix == ".txt" else _copy_capture(colmap_bin, tmp_path / "b")
+    sparse = root / "sparse" / "0"
+    where = "line 5: " if suffix == ".txt" else ""  # the second camera / image (after the header comments)
+    cameras = sparse / f"cameras{suffix}"
+    good_cameras = cameras.read_bytes()
+    (cam,) = read_cameras(cameras).values()
+    write_cameras(cameras, [cam, ColmapCamera(cam.id, "PINHOLE", W, H, np.array([30.0, 30.0, 12.0, 10.0]))])
+    assert _raises(root, capsys=capsys) == f"{cameras}: {where}camera id {cam.id} appears twice, expected unique ids"
+    cameras.write_bytes(good_cameras)
+    images_path = sparse / f"images{suffix}"
+    images = list(read_images(images_path).values())
+    images[3].id = images[0].id
+    write_images(images_path, images)
+    where = "line 11: " if suffix == ".txt" else ""  # the fourth image's first line (two lines per image)
+    assert _raises(root, capsys=capsys) == (
+        f"{images_path}: {where}image id {images[0].id} appears twice, expected unique ids")
+
+
+@pytest.mark.parametrize("width, height", [(0, H), (W, 0)])
+def test_camera_of_no_pixels(colmap_bin, tmp_path, capsys, width, height):
+    root = _copy_capture(colmap_bin, tmp_path / "zero")
+    path = root / "sparse" / "0" / "cameras.bin"
+    (cam,) = read_cameras(path).values()
+    write_cameras(path, [ColmapCamera(cam.id, cam.model, width, height, cam.params)])
+    assert _raises(root, capsys=capsys) == (
+        f"{path}: camera {cam.id} is {width}x{height} pixels, expected a positive width and height")
+
+
+@pytest.mark.parametrize("params", [[-30.0, 30.0, 12.0, 10.0], [30.0, 0.0, 12.0, 10.0]])
+def test_camera_with_a_non_positive_focal_length(colmap_bin, tmp_path, capsys, params):
+    root = _copy_capture(colmap_bin, tmp_path / "focal")
+    path = root / "sparse" / "0" / "cameras.bin"
+    write_cameras(path, [ColmapCamera(1, "PINHOLE", W, H, np.array(params))])
+    assert _raises(root, capsys=capsys) == (
+        f"{path}: camera 1 has focal lengths {params[:2]}, expected positive numbers of pixels")
+
+
+def test_short_text_lines(colmap_bin, tmp_path, capsys):
+    """A camera, image or 3-D point line with too few values names its file, line and the expected layout."""
+    root = _text_capture(colmap_bin, tmp_path / "txt")
+    sparse = root / "sparse" / "0"
+    cameras = sparse / "cameras.txt"
+    good = cameras.read_text()
+    lines = good.splitlines()
+    lines[3] = " ".join(lines[3].split()[:3])  # CAMERA_ID MODEL WIDTH: no HEIGHT
+    cameras.write_text("\n".join(lines) + "\n")
+    assert _raises(root, capsys=capsys) == (
+        f"{cameras}: line 4: expected 'CAMERA_ID MODEL WIDTH HEIGHT PARAMS[]', got '1 PINHOLE {W}'")
+    cameras.write_text(good)
+    images = sparse / "images.txt"
+    good = images.read_text()
+    lines = good.splitlines()
+    short = " ".join(lines[4].split()[:9])  # no NAME
+    lines[4] = short
+    images.write_text("\n".join(lines) + "\n")
+    assert _raises(root, capsys=capsys) == (
+        f"{images}: line 5: expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME', got {short[:80]!r}")
+    images.write_text(good)
+    points = sparse / "points3D.txt"
+    lines = points.read_text().splitlines()
+    lines[3] += " 5"  # a track pair cut in half
+    points.write_text("\n".join(lines) + "\n")
+    n = len(lines[3].split())
+    assert n % 2 == 1
+    assert _raises(root, capsys=capsys) == (
+        f"{points}: line 4: expected 'POINT3D_ID X Y Z R G B ERROR TRACK[]' with TRACK as (IMAGE_ID POINT2D_IDX) "
+        f"pairs, got {n} values")
+
+
+def test_model_files_that_are_not_text(colmap_bin, tmp_path, capsys):
+    root = _copy_capture(colmap_bin, tmp_path / "bytes")
+    path = root / "sparse" / "0" / "images.bin"
+    images = read_images(path)
+    first = images[min(images)]
+    data = path.read_bytes()
+    name = first.name.encode() + b"\x00"
+    assert data.count(name) == 1
+    start = data.index(name)
+    bad = b"\xff" + name[1:-1]  # the first byte of a name is no UTF-8 text
+    path.write_bytes(data.replace(name, bad + b"\x00"))
+    assert _raises(root, capsys=capsys) == (
+        f"{path}: the name of image {first.id} at byte {start} is not UTF-8 text: {bad[:40]!r}")
+    text = _text_capture(colmap_bin, tmp_path / "text")
+    cameras = text / "sparse" / "0" / "cameras.txt"
+    cameras.write_bytes(b"1 PINHOLE 24 20 \xff\xfe\n")
+    assert _raises(text, capsys=capsys) == (
+        f"{cameras}: not a text file (not UTF-8), expected COLMAP's text format")
+
+
+@pytest.mark.skipif(not Path("/proc/self/mem").is_file(), reason="needs Linux's /proc/self/mem")
+def test_unreadable_model_file(colmap_bin, tmp_path, capsys):
+    root = _copy_capture(colmap_bin, tmp_path / "unreadable")
+    path = root / "sparse" / "0" / "cameras.bin"
+    path.unlink()
+    path.symlink_to("/proc/self/mem")  # a file whose read fails (EIO), even for root
+    message = _raises(root, capsys=capsys)
+    assert message.startswith(f"{path}: cannot read the file (") and message.endswith(")"), message
+    assert len(message) > len(f"{path}: cannot read the file ()"), message  # the OS's reason is given
+
+
+def test_image_file_not_a_scaled_copy_of_its_camera(colmap_bin, tmp_path, capsys):
+    root = _copy_capture(colmap_bin, tmp_path / "stretched")
+    sparse = root / "sparse" / "0"
+    images = read_images(sparse / "images.bin")
+    victim = images[3]
+    Image.new("RGB", (W + 6, H)).save(root / "images" / victim.name)  # wider, not taller: not uniform
+    assert _raises(root, capsys=capsys) == (
+        f"{sparse / 'images.bin'}: image {victim.id} ('{victim.name}'): image file {root / 'images' / victim.name} "
+        f"is {W + 6}x{H} pixels, but its camera 1 in {sparse / 'cameras.bin'} is {W}x{H}: expected that size or a "
+        f"uniformly scaled copy")
+
+
+def test_image_file_that_is_no_image(colmap_bin, tmp_path, capsys):
+    root = _copy_capture(colmap_bin, tmp_path / "garbage")
+    images = read_images(root / "sparse" / "0" / "images.bin")
+    victim = images[2]
+    (root / "images" / victim.name).write_bytes(b"not a png at all")
+    message = _raises(root, capsys=capsys)
+    prefix = (f"{root / 'sparse' / '0' / 'images.bin'}: image {victim.id} ('{victim.name}'): image "
+              f"{root / 'images' / victim.name} is not an image file Pillow can read (")
+    assert message.startswith(prefix) and message.endswith(")") and len(message) > len(prefix) + 1, message
 
 
 def test_write_colmap_refuses_a_model_that_cannot_hold_the_lens(blender_scene, tmp_path):

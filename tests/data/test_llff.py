@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import copy
 import math
+import re
 import shutil
 from pathlib import Path
 
@@ -12,10 +13,11 @@ import numpy as np
 import pytest
 import torch
 import yaml
+from conftest import reader_error
 from PIL import Image
 
 from nerf_lab.cameras import look_at, rays_from_pose
-from nerf_lab.data.blender import DatasetFormatError, load_split
+from nerf_lab.data.blender import load_split
 from nerf_lab.data.captures import apply_to_poses, holdout_split
 from nerf_lab.data.llff import average_pose, classify_scene, read_llff, write_llff
 from nerf_lab.data.simulator import simulate_scene
@@ -244,43 +246,81 @@ def test_image_dir_choice(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------------ bad input
+#: /proc/self/mem opens as a regular file, but reading it at offset 0 fails (EIO) even as root.
+UNREADABLE = Path("/proc/self/mem")
+PB_EXPECTED = "an (n, 17) array written by numpy.save: per image a flattened 3x5 [R | t | hwf] and near, far"
+
+
 def bad(tmp_path: Path, rows=None, **kwargs) -> Path:
     return write_capture(tmp_path / "cap", forward_rows() if rows is None else rows, **kwargs)
 
 
-def test_root_missing_or_a_file(tmp_path):
-    with pytest.raises(DatasetFormatError, match=r"nowhere: data dir not found \(expected an LLFF capture dir"):
-        read_llff(tmp_path / "nowhere")
+def fails(root: Path, pattern: str, capsys, *options: str) -> str:
+    """``python -m nerf_lab.data.check llff ROOT [options]`` exits with status 2 and one line ``error: <message>``,
+    the message matching ``pattern`` (a regex); returns the message."""
+    message = reader_error("llff", root, *options, capsys=capsys)
+    assert re.search(pattern, message), message
+    return message
+
+
+@pytest.mark.parametrize("option, expected", [
+    ("factor=0", "data.factor must be a whole number >= 1 or null, got 0"),
+    ("factor=2.5", "data.factor must be a whole number >= 1 or null, got 2.5"),
+    ("factor=true", "data.factor must be a whole number >= 1 or null, got True"),
+    ("factor='4'", "data.factor must be a whole number >= 1 or null, got '4'"),
+    ("bd_factor=0", "data.bd_factor must be > 0, got 0"),
+    ("bd_factor=-0.75", "data.bd_factor must be > 0, got -0.75"),
+    ("bd_factor=.nan", "data.bd_factor must be > 0, got nan"),
+])
+def test_bad_reader_option_is_a_config_error(tmp_path, capsys, option, expected):
+    assert reader_error("llff", bad(tmp_path), option, capsys=capsys) == expected
+
+
+def test_root_missing_or_a_file(tmp_path, capsys):
+    fails(tmp_path / "nowhere", r"nowhere: data dir not found \(expected an LLFF capture dir", capsys)
     (tmp_path / "file").write_text("x")
-    with pytest.raises(DatasetFormatError, match="file: is a file, not a data dir"):
-        read_llff(tmp_path / "file")
+    fails(tmp_path / "file", "file: is a file, not a data dir", capsys)
 
 
-def test_poses_bounds_missing_not_npy_or_wrong_shape(tmp_path):
+def test_poses_bounds_missing_not_npy_or_wrong_shape(tmp_path, capsys):
     root = bad(tmp_path)
     (root / "poses_bounds.npy").unlink()
-    with pytest.raises(DatasetFormatError, match=r"poses_bounds.npy: file not found"):
-        read_llff(root)
+    fails(root, r"poses_bounds.npy: file not found", capsys)
     (root / "poses_bounds.npy").write_text("1 2 3")
-    with pytest.raises(DatasetFormatError, match=r"poses_bounds.npy: is not a .npy file, expected an \(n, 17\) array"):
-        read_llff(root)
+    fails(root, r"poses_bounds.npy: is not a .npy file, expected an \(n, 17\) array", capsys)
     np.save(root / "poses_bounds.npy", forward_rows()[:, :15])
-    with pytest.raises(DatasetFormatError,
-                       match=r"poses_bounds.npy: holds an array of shape \(3, 15\), expected an \(n, 17\)"):
-        read_llff(root)
+    fails(root, r"poses_bounds.npy: holds an array of shape \(3, 15\), expected an \(n, 17\)", capsys)
     np.save(root / "poses_bounds.npy", forward_rows()[0])
-    with pytest.raises(DatasetFormatError, match=r"poses_bounds.npy: holds an array of shape \(17,\)"):
-        read_llff(root)
+    fails(root, r"poses_bounds.npy: holds an array of shape \(17,\)", capsys)
     np.save(root / "poses_bounds.npy", np.array([{"a": 1}], dtype=object), allow_pickle=True)
-    with pytest.raises(DatasetFormatError, match=r"poses_bounds.npy: is not a readable .npy array"):
-        read_llff(root)
+    fails(root, r"poses_bounds.npy: is not a readable .npy array", capsys)
 
 
-def test_row_count_differs_from_images(tmp_path):
+def test_poses_bounds_a_directory_or_unreadable(tmp_path, capsys):
+    root = bad(tmp_path)
+    path = root / "poses_bounds.npy"
+    path.unlink()
+    path.mkdir()
+    assert reader_error("llff", root, capsys=capsys) == f"{path}: is a directory, expected {PB_EXPECTED}"
+    if not UNREADABLE.is_file():
+        pytest.skip("needs Linux's /proc/self/mem for a file that cannot be read")
+    path.rmdir()
+    path.symlink_to(UNREADABLE)
+    assert reader_error("llff", root, capsys=capsys) == f"{path}: cannot read the file (Input/output error)"
+
+
+@pytest.mark.parametrize("values", [forward_rows() > 0, forward_rows() + 0j, forward_rows().astype(str)],
+                         ids=["bool", "complex", "str"])
+def test_poses_bounds_of_non_real_values(tmp_path, capsys, values):
+    root = bad(tmp_path)
+    np.save(root / "poses_bounds.npy", values)
+    assert reader_error("llff", root, capsys=capsys) == (
+        f"{root / 'poses_bounds.npy'}: holds {values.dtype} values, expected real numbers: {PB_EXPECTED}")
+
+
+def test_row_count_differs_from_images(tmp_path, capsys):
     root = bad(tmp_path, rows=forward_rows(20), n_images=19)
-    with pytest.raises(DatasetFormatError, match=r"poses_bounds.npy: poses_bounds.npy has 20 rows but images_8/ "
-                                                 r"holds 19 images"):
-        read_llff(root)
+    fails(root, r"poses_bounds.npy: poses_bounds.npy has 20 rows but images_8/ holds 19 images", capsys)
 
 
 @pytest.mark.parametrize("column, value, message", [
@@ -293,40 +333,33 @@ def test_row_count_differs_from_images(tmp_path):
     (9, -80.0, r"poses_bounds.npy: row 1's w \(column 9\) is -80.0"),
     (0, 0.5, r"poses_bounds.npy: row 1's camera-to-world rotation .* is not a rotation"),
 ])
-def test_bad_values(tmp_path, column, value, message):
+def test_bad_values(tmp_path, capsys, column, value, message):
     rows = forward_rows()
     rows[1, column] = value
-    with pytest.raises(DatasetFormatError, match=message):
-        read_llff(bad(tmp_path, rows=rows))
+    fails(bad(tmp_path, rows=rows), message, capsys)
 
 
-def test_mirrored_rotation(tmp_path):
+def test_mirrored_rotation(tmp_path, capsys):
     rows = np.stack([llff_row(DOWN, [-1.0, 0, 0], BACK, [0, -5.0, 0])] * 2)  # det -1
-    with pytest.raises(DatasetFormatError,
-                       match=r"poses_bounds.npy: row 0's .* det -1\), expected orthonormal columns with det \+1"):
-        read_llff(bad(tmp_path, rows=rows))
+    fails(bad(tmp_path, rows=rows), r"poses_bounds.npy: row 0's .* det -1\), expected orthonormal columns with det \+1",
+          capsys)
 
 
-def test_aspect_ratio_mismatch(tmp_path):
-    with pytest.raises(DatasetFormatError, match=r"poses_bounds.npy: row 0 gives an image of h x w = 60 x 80, but "
-                                                 r".*image000.png is 8 x 8: expected the images' aspect ratio"):
-        read_llff(bad(tmp_path, size=(8, 8)))
+def test_aspect_ratio_mismatch(tmp_path, capsys):
+    fails(bad(tmp_path, size=(8, 8)), r"poses_bounds.npy: row 0 gives an image of h x w = 60 x 80, but "
+                                      r".*image000.png is 8 x 8: expected the images' aspect ratio", capsys)
 
 
-def test_image_dirs_missing_or_empty(tmp_path):
+def test_image_dirs_missing_or_empty(tmp_path, capsys):
     root = bad(tmp_path)
     shutil.rmtree(root / "images_8")
-    with pytest.raises(DatasetFormatError, match=r"cap: no image dir, expected images/ .* or images_<k>/"):
-        read_llff(root)
+    fails(root, r"cap: no image dir, expected images/ .* or images_<k>/", capsys)
     (root / "images_8").mkdir()
     (root / "images_8" / "readme.txt").write_text("x")
-    with pytest.raises(DatasetFormatError, match=r"images_8: the image dir holds no images \(expected .png, .jpg"):
-        read_llff(root)
-    with pytest.raises(DatasetFormatError, match=r"images_4: image dir not found \(data.factor=4 reads images_4/\), "
-                                                 r"the capture has images_8/"):
-        read_llff(root, factor=4)
+    fails(root, r"images_8: the image dir holds no images \(expected .png, .jpg", capsys)
+    fails(root, r"images_4: image dir not found \(data.factor=4 reads images_4/\), the capture has images_8/", capsys,
+          "factor=4")
     (root / "images_8" / "image000.png").write_text("not a png")
     (root / "images_8" / "image001.png").write_text("not a png")
     (root / "images_8" / "image002.png").write_text("not a png")
-    with pytest.raises(DatasetFormatError, match=r"image000.png: is not an image file Pillow can read"):
-        read_llff(root)
+    fails(root, r"image000.png: is not an image file Pillow can read", capsys)

@@ -15,6 +15,7 @@ import pytest
 import torch
 import yaml
 from PIL import Image
+from conftest import reader_error
 
 from nerf_lab.cameras import look_at, orbit_poses, rays_from_pose
 from nerf_lab.data.blender import DatasetFormatError, load_split
@@ -56,8 +57,12 @@ def make_capture(root: Path, n: int = 4, poses: torch.Tensor | None = None, **to
 
 
 def write(root: Path, meta) -> Path:
+    """``meta`` as root/transforms.json: a dict as JSON, a str or bytes as they are."""
     path = root / "transforms.json"
-    path.write_text(meta if isinstance(meta, str) else json.dumps(meta))
+    if isinstance(meta, bytes):
+        path.write_bytes(meta)
+    else:
+        path.write_text(meta if isinstance(meta, str) else json.dumps(meta))
     return path
 
 
@@ -241,10 +246,13 @@ def test_forward_rig_is_forward_and_recentred_for_ndc(tmp_path, converge):
     assert read_nerfstudio(tmp_path, scene_type="360").scene_type == "360"
 
 
-def test_bad_scene_type_is_a_config_error(tmp_path):
+@pytest.mark.parametrize("option, expected", [
+    ("scene_type=object", "data.scene_type must be auto, forward or 360 for a nerfstudio capture, got 'object'"),
+    ("llffhold=-1", "data.llffhold must be >= 0, got -1"),
+])
+def test_bad_reader_option_is_a_config_error(tmp_path, capsys, option, expected):
     make_capture(tmp_path)
-    with pytest.raises(ValueError, match="scene_type"):
-        read_nerfstudio(tmp_path, scene_type="object")
+    assert reader_error("nerfstudio", tmp_path, option, capsys=capsys) == expected
 
 
 # -------------------------------------------------------------------------------------------- bad input
@@ -262,19 +270,38 @@ def _second_size(root: Path, meta: dict) -> None:
     _frame(meta, 1)["h"] = H + 2
 
 
+def _names(meta: dict, *ks: int) -> list[str]:
+    return [_frame(meta, k)["file_path"] for k in ks]
+
+
 BAD = {
     "invalid json": ("{frames: [", r"not valid JSON .*expected nerfstudio's transforms.json"),
+    "not utf-8": (b'{"frames": "\xff\xfe"}',
+                  r"not valid JSON \(the file is not UTF-8 text\), expected nerfstudio's transforms.json$"),
     "not an object": ("[1, 2]", r"expected a JSON object with 'frames'.*got a list of 2"),
     "no frames": (lambda r, m: m.pop("frames"), r"missing field 'frames'"),
+    "frames not a list": (lambda r, m: m.update(frames={"0": _frame(m)}),
+                          r"field 'frames' must be a list of frame objects, got an object$"),
     "empty frames": (lambda r, m: m.update(frames=[]), r"'frames' is empty: expected at least one frame"),
     "frame not an object": (lambda r, m: m["frames"].__setitem__(0, 3), r"frames\[0\] must be an object"),
     "no file_path": (lambda r, m: _frame(m).pop("file_path"), r"frames\[0\] has no field 'file_path'"),
+    "file_path not a string": (lambda r, m: _frame(m, 2).update(file_path=7),
+                               r"frames\[2\]\.file_path must be a non-empty string \(an image path relative to the "
+                               r"json\), got the number 7$"),
+    "blank file_path": (lambda r, m: _frame(m).update(file_path="  "),
+                        r"frames\[0\]\.file_path must be a non-empty string .*got the string '  '$"),
+    "no transform_matrix": (lambda r, m: _frame(m, 1).pop("transform_matrix"),
+                            r"frames\[1\] has no field 'transform_matrix' \(its 4x4 camera-to-world pose\)$"),
     "duplicate image": (lambda r, m: _frame(m, 1).update(file_path="./" + _frame(m)["file_path"]),
                         r"frames\[1\]\.file_path .* is also frames\[0\]'s: expected one frame per image"),
     "no intrinsics": (lambda r, m: [m.pop("fl_x"), m.pop("fl_y")],
                       r"frames\[0\] has no fl_x/fl_y or camera_angle_x: expected the focal length in pixels"),
     "focal not a number": (lambda r, m: m.update(fl_x="20"), r"field 'fl_x' must be a number \(the focal length"),
     "negative focal": (lambda r, m: _frame(m, 2).update(fl_y=-3), r"frames\[2\]\.fl_y is -3, expected a positive"),
+    "non-finite focal": (lambda r, m: m.update(fl_x=float("nan")),
+                         r"field 'fl_x' is nan, expected a finite number \(the focal length in pixels\)$"),
+    "fractional width": (lambda r, m: m.update(w=W + 0.5),
+                         rf"field 'w' is {W + 0.5}, expected a whole number \(the image width in pixels\)$"),
     "bad camera_angle_x": (lambda r, m: [m.pop("fl_x"), m.pop("fl_y"), m.update(camera_angle_x=4.0)],
                            r"'camera_angle_x' is 4.0, expected a field of view in \(0, pi\) radians"),
     "non-finite pose": (lambda r, m: _frame(m, 1)["transform_matrix"][0].__setitem__(3, float("nan")),
@@ -292,6 +319,9 @@ BAD = {
                             r"intrinsics at the image files' resolution"),
     "two sizes": (_second_size, rf"frames\[1\] \(images/frame_00001.png\) is {W}x{H + 2} pixels, but frames\[0\] "
                                 rf"\(images/frame_00000.png\) is {W}x{H}: expected all images one size"),
+    "camera_model not a string": (lambda r, m: _frame(m, 1).update(camera_model=["OPENCV"]),
+                                  r"frames\[1\]\.camera_model must be a string, one of OPENCV, PINHOLE, "
+                                  r"SIMPLE_PINHOLE, SIMPLE_RADIAL, RADIAL \(.*\), got a list of 1$"),
     "fisheye": (lambda r, m: m.update(camera_model="OPENCV_FISHEYE"),
                 r"'camera_model' is 'OPENCV_FISHEYE': fisheye cameras are not supported, expected one of OPENCV"),
     "unknown model": (lambda r, m: m.update(camera_model="EQUIRECTANGULAR"),
@@ -301,38 +331,65 @@ BAD = {
                         r"frames\[0\]\.p1 must be a number \(a distortion coefficient\), got null"),
     "bad applied_transform": (lambda r, m: m.update(applied_transform=[[1, 0, 0, 0]]),
                               r"'applied_transform' must be a 3x4 \(or 4x4\) matrix of finite numbers"),
+    "applied_transform entry": (lambda r, m: m.update(applied_transform=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, "2"]]),
+                                r"field 'applied_transform'\[2\]\[3\] is the string '2', expected a 3x4 \(or 4x4\) "
+                                r"matrix of finite numbers"),
+    "applied_transform last row": (lambda r, m: m.update(applied_transform=[[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0],
+                                                                            [0, 0, 1, 1]]),
+                                   r"field 'applied_transform' has last row \[0\.0, 0\.0, 1\.0, 1\.0\], expected "
+                                   r"\[0, 0, 0, 1\]"),
     "unknown split name": (lambda r, m: m.update(train_filenames=["images/frame_00000.png"],
                                                  test_filenames=["images/nope.png"]),
                            r"test_filenames\[0\] 'images/nope.png' is not the file_path of any frame"),
     "split without train": (lambda r, m: m.update(test_filenames=["images/frame_00000.png"]),
                             r"has 'test_filenames' but no 'train_filenames': expected"),
+    "split without held-out": (lambda r, m: m.update(train_filenames=_names(m, 0, 1)),
+                               r"has 'train_filenames' but neither 'val_filenames' nor 'test_filenames': expected the "
+                               r"held-out images listed too$"),
+    "split not a list": (lambda r, m: m.update(train_filenames=_names(m, 0, 1), val_filenames=_names(m, 2)[0]),
+                         r"field 'val_filenames' must be a list of image paths \(as in frames\[\]\.file_path\), got "
+                         r"the string 'images/frame_00002.png'$"),
+    "split entry not a path": (lambda r, m: m.update(train_filenames=[*_names(m, 0, 1), None],
+                                                     test_filenames=_names(m, 2)),
+                               r"train_filenames\[2\] must be an image path \(as in frames\[\]\.file_path\), got null$"),
+    "empty train split": (lambda r, m: m.update(train_filenames=[], test_filenames=_names(m, 2, 3)),
+                          r"field 'train_filenames' is empty: expected at least one training image$"),
 }
 
 
 @pytest.mark.parametrize("case", list(BAD))
-def test_bad_input_is_one_line_naming_the_file_and_the_expected_thing(tmp_path, case):
+def test_bad_input_is_one_line_naming_the_file_and_the_expected_thing(tmp_path, capsys, case):
     change, pattern = BAD[case]
     path, meta = make_capture(tmp_path)
-    if isinstance(change, str):
+    if isinstance(change, (str, bytes)):
         write(tmp_path, change)
     else:
         change(tmp_path, meta)
         write(tmp_path, meta)
-    with pytest.raises(DatasetFormatError) as info:
-        read_nerfstudio(tmp_path)
-    message = str(info.value)
+    message = reader_error("nerfstudio", tmp_path, capsys=capsys)  # one line, exit status 2
     assert message.startswith(f"{path}: "), message
-    assert "\n" not in message
     assert re.search(pattern, message), message
 
 
-def test_missing_json_and_folder_are_named(tmp_path):
-    with pytest.raises(DatasetFormatError, match=re.escape(f"{tmp_path / 'transforms.json'}: file not found, "
-                                                           f"expected nerfstudio's transforms.json")):
-        read_nerfstudio(tmp_path)
-    with pytest.raises(DatasetFormatError, match=re.escape(f"{tmp_path / 'nowhere'}: not found, expected a "
-                                                           f"nerfstudio capture folder")):
-        read_nerfstudio(tmp_path / "nowhere")
+def test_missing_json_and_folder_are_named(tmp_path, capsys):
+    assert reader_error("nerfstudio", tmp_path, capsys=capsys) == (
+        f"{tmp_path / 'transforms.json'}: file not found, expected nerfstudio's transforms.json (the cameras of the "
+        f"capture, as ns-process-data writes it)")
+    assert reader_error("nerfstudio", tmp_path / "nowhere", capsys=capsys) == (
+        f"{tmp_path / 'nowhere'}: not found, expected a nerfstudio capture folder holding transforms.json (or the "
+        f"json file itself)")
+    (tmp_path / "transforms.json").mkdir()
+    assert reader_error("nerfstudio", tmp_path, capsys=capsys) == (
+        f"{tmp_path / 'transforms.json'}: is a directory, expected nerfstudio's transforms.json file")
+
+
+@pytest.mark.skipif(not Path("/proc/self/mem").is_file(), reason="needs Linux's /proc/self/mem")
+def test_unreadable_json_is_named(tmp_path, capsys):
+    path = tmp_path / "cameras.json"  # the json itself as the root, any name
+    path.symlink_to("/proc/self/mem")  # a file whose read fails (EIO), even for root
+    message = reader_error("nerfstudio", path, capsys=capsys)
+    assert message.startswith(f"{path}: cannot read the file (") and message.endswith(")"), message
+    assert len(message) > len(f"{path}: cannot read the file ()"), message  # the OS's reason is given
 
 
 def test_writer_refuses_a_blender_scene_with_a_missing_image(simulated, tmp_path):
