@@ -159,6 +159,6 @@ def exit_on_user_error() -> Iterator[None]:
         cause = user_error(err) if isinstance(err, Exception) else None
         if cause is None:
             raise
-        note_reported(err)
+        note_reported(err, f"error: {cause}")
         print(f"error: {cause}", file=sys.stderr)
         raise SystemExit(2) from None

@@ -43,9 +43,9 @@ def _construct_site() -> str | None:
         return f"{path.as_posix()}:{frame.f_lineno}"
 
 
-def note_reported(err: BaseException) -> None:
-    """Append the site of every user error in ``err``'s chain to the file ``$NERF_LAB_REPORTED_ERRORS`` names,
-    if it is set (nothing otherwise)."""
+def note_reported(err: BaseException, printed: str) -> None:
+    """Append the site of every user error in ``err``'s chain, with the command and the line ``printed``, to
+    the file ``$NERF_LAB_REPORTED_ERRORS`` names, if it is set (nothing otherwise)."""
     log = os.environ.get(REPORTED_ERRORS_ENV)
     if not log:
         return
@@ -59,7 +59,7 @@ def note_reported(err: BaseException) -> None:
 
         command = " ".join(_command_words(sys.argv))
         with open(log, "a", encoding="utf-8") as file:
-            file.write("".join(json.dumps({"site": site, "command": command, "message": str(err)}) + "\n"
+            file.write("".join(json.dumps({"site": site, "command": command, "message": printed}) + "\n"
                                for site in sites))
 
 

@@ -118,7 +118,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         check_group_choices(argv, CONF_DIR)  # scene=nosuch: one line, not Hydra's several
     except UserInputError as err:
-        note_reported(err)
+        note_reported(err, f"error: {err}")
         print(f"error: {err}", file=sys.stderr)
         return 2
     cfg = compose(argv)
@@ -147,7 +147,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 simulate_scene(spec, blender_dir, progress=bool(cfg.progress))
                 out = writers[cfg.format](blender_dir, cfg.out)
     except SceneSpecError as err:
-        note_reported(err)
+        note_reported(err, f"error: invalid scene spec: {err}")
         print(f"error: invalid scene spec: {err}", file=sys.stderr)
         return 2
     print(f"wrote scene '{spec.get('name')}' to {out} ({time.perf_counter() - t0:.2f}s); settings: {scene_settings(spec)}")

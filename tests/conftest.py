@@ -111,6 +111,7 @@ def pytest_configure(config):
         return
     handle, path = tempfile.mkstemp(prefix="nerf_lab_reported_errors_", suffix=".jsonl")
     os.close(handle)
+    os.chmod(path, 0o666)  # a test runs a command as another uid (nobody), whose errors count too
     os.environ[REPORTED_ERRORS_ENV] = path
     config.stash[OWN_ERROR_LOG] = path
 

@@ -553,9 +553,10 @@ def test_nothing_loads_weights_leniently(fake_run):
 
 # ------------------------------------------------------------------------------------------ output
 
-def test_a_read_only_output_dir(tmp_path):
-    """Root writes into a read-only dir, and CI runs as root: there the check runs as another uid (nobody,
-    through ``setpriv``), in a dir that uid can reach."""
+def test_a_read_only_output_dir(tmp_path, scene_cache):
+    """``python train.py paths.output_dir=<a read-only dir>/run`` is one line. Root writes into a read-only dir,
+    and CI runs as root: there the command runs as another uid (nobody, through ``setpriv``), in dirs that
+    uid can reach."""
     import shutil
     import tempfile
 
@@ -563,25 +564,21 @@ def test_a_read_only_output_dir(tmp_path):
     if as_root and shutil.which("setpriv") is None:
         pytest.fail("running as root without setpriv (util-linux): cannot test a read-only dir as another uid")
     base = Path(tempfile.mkdtemp()) if as_root else tmp_path
-    base.chmod(0o755)
-    out = base / "ro"
+    base.chmod(0o777)
+    out, hydra_dir = base / "ro", base / "hydra"
     out.mkdir()
     out.chmod(0o555)
     try:
-        if as_root:
-            probe = ("import sys\nfrom nerf_lab.config_checks import check_output_dir\n"
-                     "from nerf_lab.errors import UserInputError\ntry:\n    check_output_dir(sys.argv[1])\n"
-                     "except UserInputError as err:\n    print(err)\n    raise SystemExit(2)\n")
-            done = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", sys.executable,
-                                   "-c", probe, str(out)], capture_output=True, text=True, timeout=120)
-            assert done.returncode == 2, done.stderr[-2000:]
-            message = done.stdout.strip()
-        else:
-            with pytest.raises(UserInputError) as err:
-                check_output_dir(out)
-            message = one_line(err)
-        assert "\n" not in message
-        assert message.startswith(f"paths.output_dir={out}: cannot write there (Permission denied)")
+        prefix = ["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups"] if as_root else []
+        env = {k: v for k, v in os.environ.items() if k != "HYDRA_FULL_ERROR"}
+        env["NERF_LAB_CACHE"] = str(base / "cache")
+        done = subprocess.run([*prefix, sys.executable, "train.py", f"paths.output_dir={out / 'run'}",
+                               f"hydra.run.dir={hydra_dir}"], cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=300)
+        assert done.returncode == 2, done.stderr[-3000:]
+        last = done.stderr.strip().splitlines()[-1]
+        assert last.startswith(f"error: paths.output_dir={out / 'run'}: cannot write there (Permission denied)"), last
+        assert "Traceback" not in done.stderr
     finally:
         out.chmod(0o755)
         if as_root:

@@ -14,7 +14,8 @@ from pathlib import Path
 
 import pytest
 from conftest import ROOT, WHOLE_DEFAULT_SUITE
-from error_table import DOCS_TABLE, construct_sites, site_ids
+from error_table import DOCS_TABLE, UNREACHABLE, construct_sites, site_ids
+from test_user_errors import PRE_CHECKED
 
 from nerf_lab.errors import REPORTED_ERRORS_ENV
 
@@ -26,6 +27,8 @@ def test_the_walk_finds_the_sites_it_should():
     assert any(s.startswith("nerf_lab/data/scene_spec.py:") for s in sites)
     ids = site_ids(sites)
     assert len(set(ids.values())) == len(sites)  # one id per site
+    # the exceptions name sites that are there (an edit that moved one must move its entry)
+    assert not set(PRE_CHECKED) - set(ids.values()) and not set(UNREACHABLE) - set(ids.values())
 
 
 def test_the_docs_table_lists_every_user_error():
@@ -41,6 +44,8 @@ def test_every_user_error_is_reached_through_the_command_line(request):
     log = Path(os.environ[REPORTED_ERRORS_ENV]).read_text(encoding="utf-8").splitlines()
     reported = {json.loads(line)["site"] for line in log if line.strip()}
     sites = construct_sites()
-    untested = {site: message for site, message in sites.items() if site not in reported}
+    ids = site_ids(sites)
+    excepted = set(PRE_CHECKED) | set(UNREACHABLE)  # each with its own test or reason
+    untested = {site: ids[site] for site in sites if site not in reported and ids[site] not in excepted}
     assert not untested, f"{len(untested)} of {len(sites)} user errors no test reaches through the command line:\n" + \
         "\n".join(f"  {site}  {message}" for site, message in sorted(untested.items()))

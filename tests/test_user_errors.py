@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pytest
-from conftest import run_command_line
+from conftest import reader_error, run_command_line
 
 
 @dataclass
@@ -122,6 +122,10 @@ CASES = [
          "reader's)"),
     Case("a data check background", ["-m", "nerf_lab.data.check", "blender", "{tmp}", "background=[2,0,0]"],
          "background=[2, 0, 0]: expected [r, g, b] with each in [0, 1]"),
+    Case("a data check dir option that is no name", ["-m", "nerf_lab.data.check", "colmap", "{tmp}", "images_dir=[1]"],
+         "data.reader.images_dir must be a dir name, got [1]"),
+    Case("a data check whole-number option", ["-m", "nerf_lab.data.check", "colmap", "{tmp}", "llffhold=1.5"],
+         "data.llffhold must be a whole number >= 0, got 1.5"),
     # the simulator
     Case("simulate: an unknown spec key", ["-m", "nerf_lab.simulate", "out={tmp}/sim", "+scene.colour=1"],
          "invalid scene spec: unknown key 'colour' in scene spec (allowed: name, description, seed, effects, ambient, "
@@ -245,3 +249,105 @@ def test_a_mistake_with_a_saved_run_is_one_line(name, saved_run, tmp_path, capsy
     assert status == 2, err[-3000:]
     assert "Traceback" not in err, err[-3000:]
     assert err.splitlines()[-1].startswith(f"error: {message}"), err.splitlines()[-1]
+
+
+def test_a_run_dir_another_process_is_writing_is_one_line(tmp_path, capsys, scene_cache):
+    """Two runs started in one dir (a sweep whose dir names hold only seconds): the second is one line. The
+    first's claim is an flock on ``<run dir>/.run.lock``, held here."""
+    import fcntl
+    import os
+
+    out = tmp_path / "out"
+    out.mkdir()
+    lock = os.open(out / ".run.lock", os.O_CREAT | os.O_RDWR, 0o644)
+    try:
+        fcntl.flock(lock, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        status, err = run_command_line(["train.py", f"hydra.run.dir={out}"], capsys)
+    finally:
+        os.close(lock)
+    assert status == 2, err[-3000:]
+    assert err.splitlines()[-1] == (f"error: paths.output_dir={out}: another running process is writing this run dir "
+                                    "(two runs started at the same moment?); expected a dir of its own: start again, "
+                                    "or give hydra.run.dir=...")
+    assert not (out / "metrics.json").exists()
+
+
+# ------------------------------------------------------- constructor guards the config checks reach first
+
+#: A constructor's own argument check (for Python callers) that ``check_values`` reaches first from the
+#: command line: the walk counts the command below for it, which must end in check_values' one line
+#: (``nerf_lab/config_checks.py``), never in the constructor's.
+PRE_CHECKED = {
+    "nerf_lab/losses.py HuberLoss.__init__ #1": ["loss=huber", "loss.delta=0"],
+    "nerf_lab/losses.py SSIMLoss.__init__ #1": ["loss=ssim", "loss.window=4"],
+    "nerf_lab/losses.py SSIMLoss.__init__ #2": ["loss=ssim", "loss.sigma=0"],
+    "nerf_lab/losses.py SSIMLoss.__init__ #3": ["loss=ssim", "loss.mse_weight=2"],
+    "nerf_lab/fields.py NeRFField.__init__ #1": ["model.field.depth=0"],
+    "nerf_lab/fields.py NeRFField.__init__ #2": ["model.field.skips=[5]"],
+    "nerf_lab/fields.py NeRFField.__init__ #3": ["model.field.density_activation=tanh"],
+    "nerf_lab/fields.py HashGridField.__init__ #1": ["model=hashgrid", "model.field.width=0"],
+    "nerf_lab/fields.py HashGridField.__init__ #2": ["model=hashgrid", "model.field.geo_features=0",
+                                                     "model.field.use_viewdirs=false"],
+    "nerf_lab/hashgrid.py level_resolutions #1": ["model=hashgrid", "model.field.n_levels=0"],
+    "nerf_lab/hashgrid.py HashEncoding.__init__ #1": ["model=hashgrid", "model.field.n_features=0"],
+    "nerf_lab/hashgrid.py HashEncoding.__init__ #2": ["model=hashgrid", "model.field.method=foo"],
+    "nerf_lab/data/datamodule.py NeRFDataModule.__init__ #2": ["data.batch_mode=foo"],
+}
+
+
+@pytest.mark.parametrize("site", sorted(PRE_CHECKED))
+def test_a_constructor_guard_is_reached_by_the_config_checks_first(site, tmp_path, capsys):
+    import json
+    import os
+
+    from nerf_lab.errors import REPORTED_ERRORS_ENV
+
+    log = Path(os.environ[REPORTED_ERRORS_ENV])
+    before = len(log.read_text().splitlines())
+    status, err = run_command_line(["train.py", *PRE_CHECKED[site], f"hydra.run.dir={tmp_path}/out"], capsys)
+    assert status == 2 and err.startswith("error: ") and err.count("\n") == 1, err[-3000:]
+    reported = [json.loads(line)["site"] for line in log.read_text().splitlines()[before:]]
+    assert reported and all(s.startswith("nerf_lab/config_checks.py:") for s in reported), reported
+
+
+# ---------------------------------------------------------------------- a simulated capture, mistreated
+
+def test_a_capture_whose_train_split_is_empty_is_one_line(simulated_captures, capsys):
+    root = simulated_captures["forward_llff"]
+    message = reader_error("llff", root, "llffhold=1", capsys=capsys)
+    assert message == (f"{root / 'poses_bounds.npy'}: the 'train' split is empty: with data.llffhold=k every k-th "
+                       "view is held out; 12 views in all")
+
+
+def test_an_llff_image_of_another_size_than_the_first_is_one_line(simulated_captures, tmp_path, capsys):
+    """LLFF's reader takes the size from one image's header; the others are checked as their pixels load."""
+    import shutil
+
+    from PIL import Image
+
+    root = Path(shutil.copytree(simulated_captures["forward_llff"], tmp_path / "llff"))
+    images = sorted(next(p for p in root.iterdir() if p.is_dir() and p.name.startswith("images")).iterdir())
+    Image.open(images[3]).resize((12, 12)).save(images[3])
+    message = reader_error("llff", root, capsys=capsys)
+    assert message == (f"{root / 'poses_bounds.npy'}: view 3: image {images[3]} is 12x12 pixels, expected 16x16 like "
+                       "the capture's other images")
+
+
+def test_a_bad_scene_type_for_a_capture_is_one_line(simulated_captures, tmp_path, capsys):
+    status, err = run_command_line(["train.py", "data=llff", f"data.root={simulated_captures['forward_llff']}",
+                                    "data.scene_type=foo", f"hydra.run.dir={tmp_path}/out"], capsys)
+    assert status == 2 and err.splitlines()[-1] == (
+        "error: data.scene_type must be auto or one of forward, 360, object, got 'foo'"), err[-3000:]
+
+
+def test_a_bad_working_width_for_a_scene_dir_is_one_line(simulated_captures, capsys):
+    assert reader_error("blender", simulated_captures["blender"], "resolution=0", capsys=capsys) == (
+        "data.resolution must be a width in pixels, a whole number >= 1 or null, got 0")
+
+
+def test_a_scene_spec_that_is_not_a_mapping_is_one_line(tmp_path, capsys):
+    spec = tmp_path / "listed.yaml"
+    spec.write_text("- a\n- b\n")
+    status, err = run_command_line(["train.py", f"data.scene={spec}", f"hydra.run.dir={tmp_path}/out"], capsys)
+    assert status == 2, err[-3000:]
+    assert err.splitlines()[-1] == "error: scene spec must be a mapping, got list", err[-3000:]

@@ -96,7 +96,7 @@ def check(fmt: str, root: str | Path, words: list[str], pixels: bool = True) -> 
                 else "in a bounded box")]
     for split, indices in capture.splits.items():
         line = f"  {split}: {len(indices)} views"
-        if pixels and indices:
+        if pixels:  # an empty split is the error train.py would give
             views = load_capture_split(capture, split, resolution)
             line += f", {views.width}x{views.height} px at the working size"
             assert torch.isfinite(views.images).all()

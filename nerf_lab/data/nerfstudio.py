@@ -252,7 +252,7 @@ def _frames(meta: dict, path: Path) -> list[dict]:
         if "file_path" not in frame:
             raise DatasetFormatError(f"{where} has no field 'file_path' (its image, relative to the json)")
         file_path = frame["file_path"]
-        if not isinstance(file_path, str) or not file_path.strip():
+        if not isinstance(file_path, str) or not file_path.strip() or "\x00" in file_path:
             raise DatasetFormatError(f"{where}.file_path must be a non-empty string (an image path relative to "
                                      f"the json), got {_describe(file_path)}")
         if "transform_matrix" not in frame:
@@ -431,7 +431,7 @@ def _splits(meta: dict, path: Path, folder: Path, image_paths: list[Path], llffh
                                      f"got {_describe(names)}")
         picked = set()
         for i, name in enumerate(names):
-            if not isinstance(name, str) or not name.strip():
+            if not isinstance(name, str) or not name.strip() or "\x00" in name:
                 raise DatasetFormatError(f"{path}: {key}[{i}] must be an image path (as in frames[].file_path), "
                                          f"got {_describe(name)}")
             resolved = (folder / name).resolve()

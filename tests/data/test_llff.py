@@ -268,9 +268,11 @@ def fails(root: Path, pattern: str, capsys, *options: str) -> str:
     ("factor=2.5", "data.factor must be a whole number >= 1 or null, got 2.5"),
     ("factor=true", "data.factor must be a whole number >= 1 or null, got True"),
     ("factor='4'", "data.factor must be a whole number >= 1 or null, got '4'"),
-    ("bd_factor=0", "data.bd_factor must be > 0, got 0"),
-    ("bd_factor=-0.75", "data.bd_factor must be > 0, got -0.75"),
-    ("bd_factor=.nan", "data.bd_factor must be > 0, got nan"),
+    ("bd_factor=0", "data.bd_factor must be a finite number > 0, got 0"),
+    ("bd_factor=-0.75", "data.bd_factor must be a finite number > 0, got -0.75"),
+    ("bd_factor=.nan", "data.bd_factor must be a finite number > 0, got nan"),
+    ("bd_factor=abc", "data.bd_factor must be a finite number > 0, got 'abc'"),
+    ("factor=abc", "data.factor must be a whole number >= 1 or null, got 'abc'"),
 ])
 def test_bad_reader_option_is_a_config_error(tmp_path, capsys, option, expected):
     assert reader_error("llff", bad(tmp_path), option, capsys=capsys) == expected

@@ -248,7 +248,7 @@ def test_forward_rig_is_forward_and_recentred_for_ndc(tmp_path, converge):
 
 @pytest.mark.parametrize("option, expected", [
     ("scene_type=object", "data.scene_type must be auto, forward or 360 for a nerfstudio capture, got 'object'"),
-    ("llffhold=-1", "data.llffhold must be >= 0, got -1"),
+    ("llffhold=-1", "data.llffhold must be a whole number >= 0, got -1"),
 ])
 def test_bad_reader_option_is_a_config_error(tmp_path, capsys, option, expected):
     make_capture(tmp_path)
@@ -290,6 +290,8 @@ BAD = {
                                r"json\), got the number 7$"),
     "blank file_path": (lambda r, m: _frame(m).update(file_path="  "),
                         r"frames\[0\]\.file_path must be a non-empty string .*got the string '  '$"),
+    "a NUL in file_path": (lambda r, m: _frame(m).update(file_path="images/a\x00.png"),
+                           r"frames\[0\]\.file_path must be a non-empty string .*got the string 'images/a\\x00.png'$"),
     "no transform_matrix": (lambda r, m: _frame(m, 1).pop("transform_matrix"),
                             r"frames\[1\] has no field 'transform_matrix' \(its 4x4 camera-to-world pose\)$"),
     "duplicate image": (lambda r, m: _frame(m, 1).update(file_path="./" + _frame(m)["file_path"]),
