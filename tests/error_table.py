@@ -71,11 +71,13 @@ def site_ids(sites: dict[str, str]) -> dict[str, str]:
 
 
 _TEMP = re.compile(r"/(?:tmp|var/folders)/(?:\S*?pytest-\d+/[^/\s]+|tmp\w+)/")
+_TEMP_DIR = re.compile(r"/(?:tmp|var/folders)/(?:\S*?pytest-\d+/[^/\s'\"]+|tmp\w+)")  # a test's dir itself
 
 
 def _shown(text: str) -> str:
     """A test's temporary dirs dropped (relative paths), pipes escaped, for one markdown cell."""
-    return _TEMP.sub("", text).replace("|", "\\|").replace("\n", " ")
+    text = _TEMP_DIR.sub("DIR", _TEMP.sub("", text))
+    return text.replace("|", "\\|").replace("\n", " ")
 
 
 def table(log_lines: list[str], pre_checked: dict[str, list[str]], unreachable: dict[str, str]) -> str:
