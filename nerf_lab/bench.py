@@ -414,6 +414,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="comma-separated subset of fp32,bf16 (default: both; fp32 alone on a CPU without bf16 "
                              "kernels)")
     args = parser.parse_args(argv)
+    if args.steps < 1:
+        parser.error(f"--steps {args.steps}: expected a whole number >= 1 (timed steps per case)")
     precisions = args.precisions.split(",") if args.precisions else None
     if precisions and not set(precisions) <= {"fp32", "bf16"}:
         parser.error(f"--precisions {args.precisions}: choose from fp32,bf16")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import pytest
 import torch
 
 from nerf_lab import bench
@@ -73,3 +74,16 @@ def test_occupancy_and_hash_grid_cases_count_the_samples_they_evaluate():
     hashgrid = bench.measure_case(tiny_case(field="hashgrid", n_fine=0, width=64, occupancy=True, n_coarse=16),
                                   "bf16", steps=1, full=False)
     assert 0 < hashgrid["samples_per_ray"] < 16 and hashgrid["train_rays_per_s"] > 0
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--steps", "0"], "--steps 0: expected a whole number >= 1 (timed steps per case)"),
+    (["--cases", "nosuch"], "unknown cases ['nosuch']; choose from"),
+    (["--precisions", "fp8"], "--precisions fp8: choose from fp32,bf16"),
+])
+def test_a_bad_bench_argument_is_one_line_and_exit_status_2(args, message, capsys):
+    with pytest.raises(SystemExit) as stop:
+        bench.main(args)
+    err = capsys.readouterr().err
+    assert stop.value.code == 2 and "Traceback" not in err
+    assert err.strip().splitlines()[-1].startswith(f"python -m nerf_lab.bench: error: {message}"), err
