@@ -95,18 +95,15 @@ def check_sweep_values(argv: Sequence[str]) -> None:
     from nerf_lab.launchers import joblib_workers, usable_cores
     from nerf_lab.resolvers import seed_list
 
+    checks = {"seeds": seed_list, "hydra.launcher.n_jobs": lambda n: joblib_workers(n, usable_cores())}
     for arg in argv:
         key, eq, value = arg.partition("=")
-        if not eq:
-            continue
-        try:
-            parsed = yaml.safe_load(value)
-        except yaml.YAMLError:
-            parsed = value
-        if key.lstrip("+") == "seeds":
-            seed_list(parsed)
-        elif key.lstrip("+") == "hydra.launcher.n_jobs" and "," not in value:
-            joblib_workers(parsed, usable_cores())
+        check = checks.get(key.lstrip("+")) if eq and "," not in value else None  # a sweep over it: Hydra's
+        if check is not None:
+            try:
+                check(yaml.safe_load(value))
+            except yaml.YAMLError:
+                check(value)
 
 
 class RunDirCheck(Callback):

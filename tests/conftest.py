@@ -148,18 +148,22 @@ def run_command_line(command: list[str], capsys) -> tuple[int, str]:
     ``["-m", "nerf_lab.render", RUN, POSES]``. Returns (exit status, stderr). A second process would cost
     seconds of imports per case; the code path from ``sys.argv`` to the one-line error is the same."""
     import importlib
+    import logging
     import runpy
 
     if command[0] == "-m":
         module, args = command[1], command[2:]
         entry = importlib.import_module(module)
         argv0 = str(Path(entry.__file__))
-        call = lambda: entry.main(args)  # noqa: E731
+
+        def call() -> int | None:
+            return entry.main(args)
     else:  # the script as __main__ (Hydra finds conf/ beside the file it was called from)
         script, args = ROOT / command[0], command[1:]
         argv0 = str(script)
-        call = lambda: runpy.run_path(str(script), run_name="__main__") and 0  # noqa: E731
-    import logging
+
+        def call() -> None:
+            runpy.run_path(str(script), run_name="__main__")
 
     saved_argv, saved_handlers, saved_level = sys.argv, logging.root.handlers[:], logging.root.level
     sys.argv = [argv0, *args]

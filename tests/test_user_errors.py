@@ -121,7 +121,7 @@ CASES = [
          "foo=1: expected option=value with option one of factor, llffhold, bd_factor, recentre, resolution (the llff "
          "reader's)"),
     Case("a data check background", ["-m", "nerf_lab.data.check", "blender", "{tmp}", "background=[2,0,0]"],
-         "background=[2, 0, 0]: expected [r, g, b] with each in [0, 1]"),
+         "background=[2, 0, 0]: expected [r, g, b], 3 numbers in [0, 1]"),
     Case("a data check dir option that is no name", ["-m", "nerf_lab.data.check", "colmap", "{tmp}", "images_dir=[1]"],
          "data.reader.images_dir must be a dir name, got [1]"),
     Case("a data check whole-number option", ["-m", "nerf_lab.data.check", "colmap", "{tmp}", "llffhold=1.5"],
@@ -186,10 +186,12 @@ def _copy_run(run: Path, to: Path) -> Path:
     return to
 
 
-def _saved_run_cases(run: Path, tmp: Path) -> list[tuple[str, list[str], str]]:
-    """(name, command, message) for mistakes made with a saved run; files made in ``tmp``."""
+@pytest.fixture(scope="module")
+def saved_run_cases(saved_run, tmp_path_factory) -> dict[str, tuple[list[str], str]]:
+    """{name: (command, message)} for mistakes made with the saved run, their files made once."""
     import torch
 
+    run, tmp = saved_run, tmp_path_factory.mktemp("saved_run_cases")
     state = torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["state_dict"]
     (tmp / "poses.json").write_text(POSES)
     listed = _copy_run(run, tmp / "listed")
@@ -205,7 +207,7 @@ def _saved_run_cases(run: Path, tmp: Path) -> list[tuple[str, list[str], str]]:
                              {"state_dict": {"field.weight": torch.zeros(2)}, "optimizer_states": [{}], "global_step": 2,
                               "loops": {}, "lr_schedulers": []})
     render = ["-m", "nerf_lab.render"]
-    return [
+    cases = [
         ("render: --path spiral of an object scene", [*render, str(run), "--path", "spiral", "--frames", "2"],
          "--path spiral is LLFF's path for a forward-facing capture (data=llff, colmap or nerfstudio); use --path "
          "orbit for this run's scene"),
@@ -231,6 +233,8 @@ def _saved_run_cases(run: Path, tmp: Path) -> list[tuple[str, list[str], str]]:
          "distill.novel_fraction=0.25 is not supported with 2 DDP processes (each would draw the same novel rays); "
          "use distill.novel_fraction=0 or trainer.devices=1"),
     ]
+    assert [name for name, _, _ in cases] == SAVED_RUN_CASES
+    return {name: (command, message) for name, command, message in cases}
 
 
 SAVED_RUN_CASES = ["render: --path spiral of an object scene", "render: a checkpoint holding a list",
@@ -240,9 +244,8 @@ SAVED_RUN_CASES = ["render: --path spiral of an object scene", "render: a checkp
 
 
 @pytest.mark.parametrize("name", SAVED_RUN_CASES)
-def test_a_mistake_with_a_saved_run_is_one_line(name, saved_run, tmp_path, capsys):
-    cases = {n: (command, message) for n, command, message in _saved_run_cases(saved_run, tmp_path)}
-    command, message = cases[name]
+def test_a_mistake_with_a_saved_run_is_one_line(name, saved_run_cases, tmp_path, capsys):
+    command, message = saved_run_cases[name]
     if command[0] == "train.py":
         command = [*command, f"hydra.run.dir={tmp_path}/out"]
     status, err = run_command_line(command, capsys)

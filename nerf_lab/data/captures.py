@@ -86,8 +86,8 @@ def whole_number(key: str, value, low: int, allow_none: bool = False) -> int | N
     ``key``: a reader option from the command line may be any YAML value (``abc``, ``1.5``, ``true``)."""
     if value is None and allow_none:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value or value in (
-            float("inf"), float("-inf")) or int(value) != value or value < low:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or \
+            int(value) != value or value < low:
         raise UserInputError(f"{key} must be a whole number >= {low}{' or null' if allow_none else ''}, got {value!r}")
     return int(value)
 
@@ -260,8 +260,6 @@ def capture_settings(capture: Capture, resolution: int | None, ndc: bool | str =
 
     scene_type = str(scene_type)  # data.scene_type=360 on the command line arrives as the integer 360
     if scene_type != "auto" and scene_type not in SCENE_TYPES:
-        from nerf_lab.errors import UserInputError
-
         raise UserInputError(f"data.scene_type must be auto or one of {', '.join(SCENE_TYPES)}, got {scene_type!r}")
     kind = capture.scene_type if scene_type == "auto" else scene_type
     use_ndc = kind == "forward" if ndc == "auto" else bool(ndc)

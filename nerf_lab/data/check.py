@@ -61,18 +61,15 @@ def _options(words: list[str], allowed: list[str], fmt: str) -> dict[str, Any]:
 
 def check(fmt: str, root: str | Path, words: list[str], pixels: bool = True) -> list[str]:
     """What the dir holds, as lines to print; a bad file or option raises a user error (one line)."""
-    import torch
-
     if fmt == "blender":
+        from nerf_lab.config_checks import _colour
         from nerf_lab.data.blender import load_split
-
         from nerf_lab.errors import UserInputError
 
         options = _options(words, ["resolution", "background"], fmt)
-        background = options.get("background", [1.0, 1.0, 1.0])
-        if not (isinstance(background, list) and len(background) == 3 and all(
-                isinstance(c, (int, float)) and not isinstance(c, bool) and 0 <= c <= 1 for c in background)):
-            raise UserInputError(f"background={background!r}: expected [r, g, b] with each in [0, 1]")
+        expected = _colour(options.get("background", [1.0, 1.0, 1.0]))  # the rule data.background is checked by
+        if expected:
+            raise UserInputError(f"background={options['background']!r}: expected {expected}")
         lines = [f"{root}: a Blender-format scene"]
         for split in ("train", "val", "test"):
             views = load_split(root, split, **options)
@@ -99,7 +96,6 @@ def check(fmt: str, root: str | Path, words: list[str], pixels: bool = True) -> 
         if pixels:  # an empty split is the error train.py would give
             views = load_capture_split(capture, split, resolution)
             line += f", {views.width}x{views.height} px at the working size"
-            assert torch.isfinite(views.images).all()
         lines.append(line)
     return lines
 

@@ -37,10 +37,10 @@ from nerf_lab.data.captures import (
     classify_scene,
     apply_to_poses,
     check_finite,
+    dir_name,
     holdout_split,
     normalise_orbit,
     similarity,
-    dir_name,
     similarity_scale,
     whole_number,
 )

@@ -179,19 +179,6 @@ def undistort_images(images: Tensor, intrinsics, distortion) -> tuple[Tensor, Te
         return distort(xy, coeffs), torch.linalg.det(distortion_jacobian(xy, coeffs)) > 0
 
     return _resample(images, intrinsics, distortion, source)
-    u, v = _pixel_centres(height, width)
-    for k in range(n):
-        if is_pinhole(distortion[k]):
-            continue
-        fx, fy, cx, cy = intrinsics[k].tolist()
-        xy = torch.stack([(u - cx) / fx, (v - cy) / fy], dim=-1)
-        xy_d = distort(xy, distortion[k])
-        su, sv = fx * xy_d[..., 0] + cx, fy * xy_d[..., 1] + cy
-        out[k] = _sample(images[k], su, sv)
-        jac = distortion_jacobian(xy, distortion[k])
-        valid[k] = _inside(su, sv, height, width) & (torch.linalg.det(jac) > 0)
-    return out, valid
-
 
 def distort_images(images: Tensor, intrinsics, distortion) -> tuple[Tensor, Tensor]:
     """The inverse of :func:`undistort_images`: the images a distorted lens of these intrinsics takes of the
@@ -231,16 +218,4 @@ def _resample(images: Tensor, intrinsics, distortion, source) -> tuple[Tensor, T
         su, sv = fx * xy[..., 0] + cx, fy * xy[..., 1] + cy
         out[k] = _sample(images[k], su, sv)
         valid[k] = _inside(su, sv, height, width) & ok
-    return out, valid
-    u, v = _pixel_centres(height, width)
-    for k in range(n):
-        if is_pinhole(distortion[k]):
-            continue
-        fx, fy, cx, cy = intrinsics[k].tolist()
-        xy_d = torch.stack([(u - cx) / fx, (v - cy) / fy], dim=-1)
-        xy = undistort_points(xy_d, distortion[k])
-        su, sv = fx * xy[..., 0] + cx, fy * xy[..., 1] + cy
-        out[k] = _sample(images[k], su, sv)
-        converged = (distort(xy, distortion[k]) - xy_d).abs().amax(-1) < 1e-9
-        valid[k] = _inside(su, sv, height, width) & converged
     return out, valid

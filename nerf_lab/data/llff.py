@@ -84,7 +84,8 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
     Raises:
         DatasetFormatError: a one-line message starting with the faulty file or dir and saying what was
             expected.
-        ValueError: ``factor`` < 1, ``bd_factor`` <= 0 or ``llffhold`` < 0 (arguments, not files).
+        UserInputError: ``factor`` not a whole number >= 1, ``bd_factor`` not a finite number > 0 or ``llffhold``
+            not a whole number >= 0 (arguments, not files).
     """
     factor = whole_number("data.factor", factor, 1, allow_none=True)
     if isinstance(bd_factor, bool) or not isinstance(bd_factor, (int, float)) or not 0 < bd_factor < float("inf"):
