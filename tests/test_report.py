@@ -313,6 +313,25 @@ def test_an_archived_sweep_reports_the_same_tables_without_its_checkpoints(sweep
     assert tables(kept / sweeps["zoo"].name) == tables(sweeps["zoo"])
 
 
+def test_the_archives_documented_destination_is_kept_by_git():
+    """The README's records live under docs/runs/<experiment>/: a record git ignores is lost with the machine
+    (an unanchored `runs/` pattern once ignored every archived sweep)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("git") is None or not (ROOT / ".git").exists():
+        pytest.skip("not a git checkout: nothing to ask git about")
+    from nerf_lab.report.archive import KEPT
+
+    record = "docs/runs/loss_zoo/sweep/mse_s0/"
+    paths = [record + pattern.replace("*", "x") for pattern in KEPT] + ["docs/runs/loss_zoo/sweep/multirun.yaml"]
+    ignored = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=ROOT, capture_output=True, text=True)
+    assert ignored.stdout.split() == [], f"git ignores part of an archived record: {ignored.stdout}"
+    scratch = subprocess.run(["git", "check-ignore", "--no-index", "runs/x/metrics.json", "multiruns/x/metrics.json"],
+                             cwd=ROOT, capture_output=True, text=True)
+    assert scratch.stdout.split() == ["runs/x/metrics.json", "multiruns/x/metrics.json"]  # train.py's own dirs stay out
+
+
 def test_a_table_whose_settings_differ_in_several_things_says_so_under_it(sweeps, tmp_path):
     from nerf_lab.report import write_report
 

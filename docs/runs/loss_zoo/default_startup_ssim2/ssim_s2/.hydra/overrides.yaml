@@ -1,0 +1,3 @@
+- seed=2
+- loss=ssim
+- experiment=loss_zoo
