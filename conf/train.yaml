@@ -14,7 +14,7 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null
-  - hparams_search: null   # hparams_search=optuna: a search by Optuna (README: Scale-out)
+  - hparams_search: null   # hparams_search=optuna: a search by Optuna (docs/scale-out.md: Scale-out)
   - debug: null
 
 task_name: train
@@ -28,7 +28,7 @@ threads: auto
 # A previous run's checkpoint (e.g. runs/<stamp>/checkpoints/last.ckpt): the run resumes at its step with
 # that run's config; only value overrides (trainer.max_steps=...) given here are applied on top.
 ckpt_path: null
-# glibc malloc keeps freed activation blocks for reuse (+6-28% train rays/s here, README: Performance);
+# glibc malloc keeps freed activation blocks for reuse (+6-28% train rays/s here, docs/performance.md: Performance);
 # allocator=null leaves malloc as it is.
 allocator:
   _target_: nerf_lab.allocator.keep_freed_memory
@@ -51,7 +51,7 @@ system:
   loss: ${loss}
   # the loss of the start-up's batches (data.precrop_steps): MSE, whose pull grows with the large early
   # residuals of the foreground; with Huber or SSIM from the first step a mostly empty scene collapses to its
-  # background (README: Start-up). null: the run's loss from the first step
+  # background (docs/startup.md: Start-up). null: the run's loss from the first step
   startup_loss:
     _target_: nerf_lab.losses.MSELoss
   optimizer: ${optimizer}
@@ -70,24 +70,24 @@ system:
     coarse: 1.0
     fine: 1.0
   micro_batch: ${model.micro_batch}
-  # torch.compile the fields (opt-in: README: Performance shows where it gains and where it loses)
+  # torch.compile the fields (opt-in: docs/performance.md: Performance shows where it gains and where it loses)
   compile_fields: false
   # rays per render chunk: auto is 1024 on the CPU (as fast as 4096 here at under half the memory) and, on a
   # GPU, as many as a quarter of its free memory holds
   render_chunk: auto
   output_dir: ${paths.output_dir}
   turntable_frames: 24
-  # LPIPS backbones for the test metrics, and optional weight files (README: Metrics)
+  # LPIPS backbones for the test metrics, and optional weight files (docs/engine.md: Metrics)
   lpips_nets: [alex, vgg]
   lpips_weights:
     alex: null
     vgg: null
   scheduler_interval: step   # the lr scheduler steps after every step, or (epoch) after every epoch
   # a step with a non-finite loss or gradient is skipped (counted in cost.skipped_steps); this many in a
-  # row stop the run, keeping the last good checkpoint (README: Troubleshooting)
+  # row stop the run, keeping the last good checkpoint (docs/reliability.md: Reliability and troubleshooting)
   max_skipped_in_row: 25
   # model.occupancy=true: samples in the empty cells of an occupancy grid over the scene's box are not
-  # evaluated, in training and rendering (nerf_lab/occupancy.py, README: Accuracy per second)
+  # evaluated, in training and rendering (nerf_lab/occupancy.py, docs/performance.md: Accuracy per second)
   occupancy: ${model.occupancy}
   occupancy_grid:
     _target_: nerf_lab.occupancy.OccupancyGrid

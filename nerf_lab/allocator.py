@@ -6,7 +6,7 @@ multi-MiB activation and gradient matrices hundreds of times, so every one of th
 zero-filled by the kernel again: in the profile of a bf16 step that shows up as the bias copy of each
 ``addmm`` and the ReLU backward running 5-50x slower than the same op on warm memory. Raising the mmap
 threshold (and the trim threshold with it) makes those blocks come from the heap, where a freed block is
-reused as it is. ``python -m nerf_lab.bench`` measures the effect (README: Performance).
+reused as it is. ``python -m nerf_lab.bench`` measures the effect (docs/performance.md: Performance).
 """
 
 from __future__ import annotations

@@ -329,8 +329,9 @@ class CollapseGuard(pl.Callback):
 
 def loss_hint(loss) -> str:
     """What to try first where the loss itself takes away the pull of the foreground's large early residuals
-    (README: Experiments and the report, ``loss_zoo`` on mic: Huber and pure SSIM collapsed on every seed where
-    MSE and log-cosh trained; SSIM with loss.mse_weight=0.5 collapsed too); "" for other losses."""
+    (docs/experiments.md: Experiments and the report, ``loss_zoo`` on mic: Huber and pure SSIM collapsed on
+    every seed where MSE and log-cosh trained; SSIM with loss.mse_weight=0.5 collapsed too); "" for other
+    losses."""
     if isinstance(loss, HuberLoss):
         return (f"loss=mse or loss=log_cosh (Huber caps each residual's gradient at loss.delta={loss.delta:g}, "
                 "which weakens the pull of the foreground's large early residuals), ")

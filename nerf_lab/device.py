@@ -10,14 +10,14 @@ import torch
 #: bytes of activations per sample in a no-grad render pass (an 8x256 field: a few 256-wide fp32 layers live
 #: at once, plus the encodings), a deliberately high estimate
 RENDER_BYTES_PER_SAMPLE = 8192
-CPU_RENDER_CHUNK = 1024  # rays: renders as fast as 4096 on the CPU at under half the memory (README: Performance)
+CPU_RENDER_CHUNK = 1024  # rays: renders as fast as 4096 on the CPU at under half the memory (docs/performance.md: Performance)
 
 
 @functools.cache
 def cpu_has_bf16() -> bool:
     """Whether this CPU runs bf16 matrix products in oneDNN (AVX-512 and later: Zen 4, Xeon with or without
     AMX). Without it (an AVX2-only CPU) oneDNN has no bf16 kernel at all and PyTorch's fallback bf16 GEMM
-    is some 40x slower than float32 (README: Performance)."""
+    is some 40x slower than float32 (docs/performance.md: Performance)."""
     probe = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
     return bool(torch.backends.mkldnn.is_available() and probe is not None and probe())
 

@@ -6,7 +6,7 @@ and writes it once more. oneDNN (PyTorch's ``mkldnn`` backend) applies the bias 
 as post-ops, on the tile still in cache. PyTorch exposes that kernel as ``torch.ops.mkldnn._linear_pointwise``
 (what ``torch.compile`` emits for linear + ReLU on the CPU) but gives it no autograd formula, so this module
 pairs it with the backward of ``relu(x @ W.T + b)``. ``python -m nerf_lab.bench`` times one such layer
-both ways at the MLP's shapes (README: Performance).
+both ways at the MLP's shapes (docs/performance.md: Performance).
 
 Where the kernel does not apply (not the CPU, float64, no oneDNN, bf16 on a CPU without oneDNN's bf16
 kernels) ``linear_relu`` is ``relu(linear(x))``.

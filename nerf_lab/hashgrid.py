@@ -12,7 +12,7 @@ The cost on a CPU is the gather and its backward (a scatter-add into the table).
 ``embedding_bag`` (one fused gather + weighted sum per (level, point) bag). ``table[idx]`` (advanced
 indexing) is not offered: its backward, ``index_put_`` with accumulation, was 4× slower than
 ``index_add_`` here. ``compile=True`` runs the encoding through ``torch.compile``, which fuses the index
-arithmetic (4.5× faster forward + backward alone on one thread; README: Accuracy per second).
+arithmetic (4.5× faster forward + backward alone on one thread; docs/performance.md: Accuracy per second).
 """
 
 from __future__ import annotations

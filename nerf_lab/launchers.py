@@ -1,4 +1,4 @@
-"""Sweeps handed to Hydra's launcher and sweeper plugins (README: Scale-out).
+"""Sweeps handed to Hydra's launcher and sweeper plugins (docs/scale-out.md: Scale-out).
 
 The plugins run the jobs; this module fits each job to its share of the machine and keeps an Optuna
 study's storage where the sweeper can open it:

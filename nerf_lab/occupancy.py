@@ -144,8 +144,9 @@ def bucket_size(n: int, steps_per_octave: int = 8) -> int:
     The samples an occupancy grid keeps differ in number at every step. Run at that many, every step is a
     new shape for the field's matrix products: oneDNN builds (and caches, up to 1,024) a primitive with its
     own scratch memory for each, and the allocator splits its heap into ever new sizes: 100 steps of
-    ``model=small model.occupancy=true`` took training's peak RSS from 0.5 to 2.06 GB (README). Padded to this ladder, at most
-    1/``steps_per_octave`` more samples run (12.5% at 8), and sizes repeat.
+    ``model=small model.occupancy=true`` took training's peak RSS from 0.5 to 2.06 GB (docs/performance.md:
+    Accuracy per second). Padded to this ladder, at most 1/``steps_per_octave`` more samples run (12.5% at 8),
+    and sizes repeat.
     """
     if n <= steps_per_octave:
         return n

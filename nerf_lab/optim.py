@@ -29,6 +29,6 @@ def adam(params: Iterable[nn.Parameter], lr: float, betas: Sequence[float] = (0.
 def fusable(params: Sequence[nn.Parameter]) -> bool:
     """Whether Adam's fused kernel takes ``params`` (floating point, on the CPU or a CUDA GPU, one device): one
     pass over each parameter instead of ~10 elementwise ops; on the hash grid's 2M-entry table 2.3 ms a step
-    against 7.1 ms for the default ``foreach`` Adam (one thread, AMD EPYC; README: Accuracy per second)."""
+    against 7.1 ms for the default ``foreach`` Adam (one thread, AMD EPYC; docs/performance.md: Accuracy per second)."""
     devices = {p.device.type for p in params}
     return bool(params) and len(devices) == 1 and devices <= {"cpu", "cuda"} and all(p.is_floating_point() for p in params)

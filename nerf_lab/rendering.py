@@ -84,7 +84,7 @@ class RaySamplingConfig:
     of the ray, so a ray shows the background only where the field's density there is exactly 0; ``None``
     ends the last interval at ``far`` (the scene is bounded by [near, far] and the background lies
     beyond), so any small density shows it. A softplus density is never exactly 0: with 1e10 it makes
-    every ray opaque and a background-heavy scene collapses (README: Start-up).
+    every ray opaque and a background-heavy scene collapses (docs/startup.md: Start-up).
     """
 
     n_coarse: int = 64

@@ -186,7 +186,7 @@ def test_samples_per_ray_are_the_field_evaluations_per_ray(tiny_run):
     samples, probe, system = tiny_run["metrics"]["cost"]["samples_per_ray"], tiny_run["probe"], tiny_run["system"]
     assert system.occupancy is None and type(system.coarse_field).__name__ == "NeRFField"
     # no occupancy grid: the coarse pass evaluates its n_coarse samples, the fine pass all n_coarse + n_fine
-    # samples it composites (NeRF §5.2: 64 + (64 + 128) field evaluations a ray); README: "field evaluations
+    # samples it composites (NeRF §5.2: 64 + (64 + 128) field evaluations a ray); docs/engine.md: "field evaluations
     # per ray, both passes"
     per_ray = N_COARSE + (N_COARSE + N_FINE)
     assert probe.evaluations["train"] == per_ray * probe.rays

@@ -246,7 +246,7 @@ def test_the_same_seed_gives_the_same_metrics(tmp_path, scene_cache, precision):
     a, b = (r["quality"] for r in runs)
     if precision == "32-true":  # float32 CPU kernels at a fixed thread count: bit for bit
         assert a["per_view"] == b["per_view"] and a["train_mse"] == b["train_mse"]
-    else:  # oneDNN's bf16 kernels are not promised to be bitwise reproducible (README: Reliability)
+    else:  # oneDNN's bf16 kernels are not promised to be bitwise reproducible (docs/reliability.md: Determinism)
         assert abs(a["test"]["psnr"] - b["test"]["psnr"]) < 0.1
 
 

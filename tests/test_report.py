@@ -314,8 +314,9 @@ def test_an_archived_sweep_reports_the_same_tables_without_its_checkpoints(sweep
 
 
 def test_the_archives_documented_destination_is_kept_by_git():
-    """The README's records live under docs/runs/<experiment>/: a record git ignores is lost with the machine
-    (an unanchored `runs/` pattern once ignored every archived sweep)."""
+    """The records the docs name (docs/experiments.md, docs/captures.md) live under docs/runs/<experiment>/: a
+    record git ignores is lost with the machine (an unanchored `runs/` pattern once ignored every archived
+    sweep)."""
     import shutil
     import subprocess
 

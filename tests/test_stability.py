@@ -562,8 +562,8 @@ def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cac
     by one ulp (two draws). One run alone is not a reference to 2%: the three float32 runs themselves part
     by up to 7% in one window (steps 300-399, measured), as 500 steps of Adam amplify rounding-level
     differences; bf16-mixed stayed within 2% of their median in every window in both runs measured (max
-    +1.84%), and the test allows it the float32 runs' own envelope plus 2% where that is wider (README:
-    Performance)."""
+    +1.84%), and the test allows it the float32 runs' own envelope plus 2% where that is wider (docs/testing.md:
+    Tests)."""
     from nerf_lab.run import train
     from nerf_lab.system import NeRFSystem
 

@@ -17,7 +17,7 @@ progress_bar:
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: step
-# Watches fixed foreground training rays for the empty-scene collapse (README: Start-up); on a collapse it
+# Watches fixed foreground training rays for the empty-scene collapse (docs/startup.md: Start-up); on a collapse it
 # warns, records it in metrics.json and, with restart, starts again from a fresh init with the next remedy.
 collapse_guard:
   _target_: nerf_lab.callbacks.CollapseGuard

@@ -11,7 +11,7 @@ batch_size: 1024
 batch_mode: rays
 patch_size: 32
 n_patches: 1
-# The start-up (README: Start-up): its ray batches (and patches) come from the central precrop_frac of each
+# The start-up (docs/startup.md: Start-up): its ray batches (and patches) come from the central precrop_frac of each
 # view, NeRF's precrop, and its loss is system.startup_loss. auto: a fifth of trainer.max_steps, at most 500
 # steps, and with trainer.max_time at most a fifth of that budget (nerf_lab.run.startup_length)
 precrop_steps: auto

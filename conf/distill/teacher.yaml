@@ -1,4 +1,4 @@
-# Distillation from a saved teacher run (nerf_lab.distill, README: Distillation):
+# Distillation from a saved teacher run (nerf_lab.distill, docs/distillation.md: Distillation):
 #   python train.py model=small distill=teacher distill.teacher=runs/<teacher run dir>
 # The teacher renders its targets once (every training ray and novel_views extra views); they are cached
 # under paths.cache_dir/teacher_targets, so a second student of the same teacher renders nothing.
@@ -23,7 +23,7 @@ render_chunk: 4096         # rays per teacher render chunk
 # background through their coarse opacity. It is tried first on lean_probe_rays random training rays against
 # the exact pass and dropped (with a warning) when their colours differ by more than lean_tolerance on
 # average: a teacher whose coarse field sees nothing (dead ReLU density) would otherwise teach an empty scene
-# (README: Distillation). 0: every ray exactly as the teacher's own test pass renders it.
+# (docs/distillation.md: Distillation). 0: every ray exactly as the teacher's own test pass renders it.
 skip_empty_below: 1.0e-3
 lean_tolerance: 0.005
 lean_probe_rays: 4096

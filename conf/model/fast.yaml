@@ -1,5 +1,5 @@
 # The CPU preset and the default of `python train.py`: tuned for the best test PSNR within a few minutes
-# on a 2-core CPU (README: time to accuracy). Softplus density (as in mip-NeRF) keeps the
+# on a 2-core CPU (docs/performance.md: Time to accuracy). Softplus density (as in mip-NeRF) keeps the
 # coarse field from dying at this learning rate, which ReLU density did in 2 of 3 trial runs; its bias
 # starts at -1 so that empty space starts nearly transparent.
 field:
@@ -32,7 +32,7 @@ n_fine: 32
 lr: 5.0e-3
 # The last interval ends at far (the background lies beyond it): a softplus density is never exactly 0, so
 # with the paper's 1e10 last interval every ray is opaque, the background is painted by the colour head
-# and opacity and depth maps say nothing (README: Start-up). Precrop (conf/data) is what prevents the collapse.
+# and opacity and depth maps say nothing (docs/startup.md: Start-up). Precrop (conf/data) is what prevents the collapse.
 last_interval: far
 micro_batch: 256
 occupancy: false   # true: skip the samples in empty space (an occupancy grid over aabb; nerf_lab/occupancy.py)

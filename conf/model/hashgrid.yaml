@@ -4,7 +4,7 @@
 # 2: the same 32 encoded values from half the corner gathers, 2.2x faster forward + backward here), 2^16
 # entries per level (the paper's NeRF: 2^19), a finest level of 256 (for working resolutions of 100-400
 # pixels; at 64x64 a finest level of 64 overfits less: glossy in 10 minutes, 28.01 dB at 64 (three seeds) against
-# 26.60 at 128 and 26.69 at 256 (one each); README: Accuracy per second), 64 samples per ray.  The paper's:
+# 26.60 at 128 and 26.69 at 256 (one each); docs/performance.md: Accuracy per second), 64 samples per ray.  The paper's:
 # model.field.n_levels=16 model.field.n_features=2 model.field.log2_table_size=19 model.field.max_resolution=2048
 # model.n_coarse=128
 field:
@@ -22,7 +22,7 @@ field:
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_bias: 0.0
   method: index_select   # how the table is gathered (nerf_lab/hashgrid.py; the bench times both)
-  compile: false         # true: torch.compile the encoding (4.5x faster alone on 1 thread; README: Accuracy per second)
+  compile: false         # true: torch.compile the encoding (4.5x faster alone on 1 thread; docs/performance.md: Accuracy per second)
   fuse_linear_relu: true
 coarse_field: ${model.field}   # the one field renders: there is no fine pass
 fine_field: null

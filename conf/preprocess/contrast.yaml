@@ -1,4 +1,4 @@
-# enhanced = original x gain + bias, on [0, 1] intensities (nerf_lab/data/contrast.py, README: Contrast):
+# enhanced = original x gain + bias, on [0, 1] intensities (nerf_lab/data/contrast.py, docs/contrast.md: Contrast):
 #   python train.py preprocess=contrast preprocess.gain=1.2 preprocess.bias=0.1
 #   python train.py preprocess=contrast preprocess.gain=2 preprocess.bias=1.5 preprocess.bias_scale=255
 _target_: nerf_lab.data.contrast.ContrastTransform

@@ -1,6 +1,6 @@
 # @package grid
-# The distillation grid at this 2-core CPU's scale (README: Distillation): N student steps; the teacher is the
-# paper's 8x256 field with fewer samples per ray and smaller batches than the paper's.
+# The distillation grid at this 2-core CPU's scale (docs/distillation.md: Distillation): N student steps; the
+# teacher is the paper's 8x256 field with fewer samples per ray and smaller batches than the paper's.
 N: 500
 N10: 5000
 teacher_n_coarse: 32

@@ -1,6 +1,6 @@
 # A mostly empty scene: a dark microphone-like object (a small sphere on a thin stand) covering a few
 # percent of each view on a white background, like the NeRF synthetic mic or ficus. The scene on which
-# a preset that only ever saw the default scene falls into the empty-scene collapse (README: Start-up).
+# a preset that only ever saw the default scene falls into the empty-scene collapse (docs/startup.md: Start-up).
 name: thin
 description: a small dark sphere on a thin stand, white background; ~4% of the pixels are the object
 seed: 0

@@ -1,5 +1,5 @@
 """Contrast preprocessing: ``enhanced = original × gain + bias``, on [0, 1] intensities
-(``preprocess=contrast``, README: Contrast)."""
+(``preprocess=contrast``, docs/contrast.md: Contrast)."""
 
 from __future__ import annotations
 

@@ -367,7 +367,7 @@ class NeRFDataModule(pl.LightningDataModule):
         precrop_steps, precrop_frac: for the first ``precrop_steps`` steps (the start-up), ray batches (and
             patches) come from the central ``precrop_frac`` of each training view (NeRF's
             ``precrop_iters``/``precrop_frac``): on a scene that is mostly background the object then fills
-            more of each batch, which keeps early training out of the empty-scene collapse (README: Start-up).
+            more of each batch, which keeps early training out of the empty-scene collapse (docs/startup.md: Start-up).
             0 turns it off. ``auto`` in the config is resolved before this is built
             (:func:`nerf_lab.run.startup_length`).
         precrop_seconds: the start-up also ends once this much wall clock has passed (a time-budgeted run's
