@@ -223,6 +223,9 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
         seconds = max(1, round(metrics[f"distilled_{t}"]["cost"]["train_wall_s"]))
         h, m, s = (int(x) for x in metrics[f"student_time_{t}"]["config"]["trainer"]["max_time"].split(":")[1:])
         assert h * 3600 + m * 60 + s == seconds
+        # one factor: its lr decays over the matched time, as the distilled run's does over its N steps
+        assert metrics[f"student_time_{t}"]["config"]["scheduler"]["time_budget"] == \
+            metrics[f"student_time_{t}"]["config"]["trainer"]["max_time"]
         assert metrics[f"student_time_{t}"]["quality"]["train_mse"] is not None
 
 

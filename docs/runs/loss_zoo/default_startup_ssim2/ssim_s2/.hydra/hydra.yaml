@@ -2,7 +2,7 @@ hydra:
   run:
     dir: runs/${now:%Y-%m-%d_%H-%M-%S_%f}
   sweep:
-    dir: /work/main/multiruns/loss_zoo/default_startup_ssim2
+    dir: multiruns/loss_zoo/default_startup_ssim2
     subdir: ${hydra.runtime.choices.loss}_s${seed}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.sweep.dir=/work/main/multiruns/loss_zoo/default_startup_ssim2
+    - hydra.sweep.dir=multiruns/loss_zoo/default_startup_ssim2
     - hydra.mode=MULTIRUN
     task:
     - seed=2
@@ -137,18 +137,18 @@ hydra:
   runtime:
     version: 1.3.8
     version_base: '1.3'
-    cwd: /tmp/sweep_tree
+    cwd: .
     config_sources:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /tmp/sweep_tree/conf
+    - path: conf
       schema: file
       provider: main
     - path: ''
       schema: structured
       provider: schema
-    output_dir: /work/main/multiruns/loss_zoo/default_startup_ssim2/ssim_s2
+    output_dir: multiruns/loss_zoo/default_startup_ssim2/ssim_s2
     choices:
       debug: null
       hparams_search: null

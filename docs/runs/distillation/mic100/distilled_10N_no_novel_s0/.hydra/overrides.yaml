@@ -1,0 +1,6 @@
+- seed=0
+- distill_grid=distilled_10N_no_novel
+- experiment=distillation
+- data=blender
+- data.root=../shared/data/mic
+- data.resolution=100

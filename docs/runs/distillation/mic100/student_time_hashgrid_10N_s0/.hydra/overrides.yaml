@@ -1,0 +1,6 @@
+- seed=0
+- distill_grid=student_time_hashgrid_10N
+- experiment=distillation
+- data=blender
+- data.root=../shared/data/mic
+- data.resolution=100
