@@ -1,0 +1,7 @@
+- seed=2
+- distill_grid=teacher_N
+- experiment=architecture
+- data=blender
+- data.root=../shared/data/mic
+- data.resolution=100
+- seeds=3
