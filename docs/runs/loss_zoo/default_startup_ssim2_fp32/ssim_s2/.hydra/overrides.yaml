@@ -1,0 +1,4 @@
+- seed=2
+- loss=ssim
+- experiment=loss_zoo
+- trainer.precision=32-true
