@@ -143,7 +143,7 @@ BAD_VALUES = [
     (["loss=huber", "loss.delta=-0.5"], "loss.delta=-0.5: expected a finite number > 0"),
     (["loss=ssim", "loss.window=4"], "loss.window=4: expected an odd whole number >= 1"),
     (["loss=ssim", "loss.window=0"], "loss.window=0: expected an odd whole number >= 1"),
-    (["loss=ssim", "loss.window=21"], "loss.window=21: expected at most data.patch_size=16 (the SSIM window lies inside a patch)"),
+    (["loss=ssim", "loss.window=21"], "loss.window=21: expected at most data.patch_size=8 (the SSIM window lies inside a patch)"),
     (["loss=ssim", "loss.sigma=0"], "loss.sigma=0: expected a finite number > 0"),
     (["loss=ssim", "loss.mse_weight=1.5"], "loss.mse_weight=1.5: expected a number in [0, 1]"),
     (["loss=ssim", "loss.mse_weight=-0.1"], "loss.mse_weight=-0.1: expected a number in [0, 1]"),

@@ -2,7 +2,7 @@ hydra:
   run:
     dir: runs/${now:%Y-%m-%d_%H-%M-%S_%f}
   sweep:
-    dir: multiruns/distillation/mic100
+    dir: multiruns/distillation/mic100_v2
     subdir: ${hydra.runtime.choices.distill_grid}_s${seed}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
@@ -114,17 +114,19 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.sweep.dir=multiruns/distillation/mic100
+    - hydra.sweep.dir=multiruns/distillation/mic100_v2
     - hydra.mode=MULTIRUN
     task:
     - experiment=distillation
     - data=blender
     - data.root=../shared/data/mic
     - data.resolution=100
+    - distill_grid=student_time_N,student_time_10N,student_time_hashgrid_10N
+    - seed=0
   job:
     name: train
     chdir: false
-    override_dirname: data.resolution=100,data.root=../shared/data/mic,data=blender,experiment=distillation
+    override_dirname: data.resolution=100,data.root=../shared/data/mic,data=blender,distill_grid=student_time_N,student_time_10N,student_time_hashgrid_10N,experiment=distillation,seed=0
     id: ???
     num: ???
     config_name: train

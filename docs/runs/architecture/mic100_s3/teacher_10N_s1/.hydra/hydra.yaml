@@ -146,7 +146,7 @@ hydra:
     - path: hydra.conf
       schema: pkg
       provider: hydra
-    - path: /tmp/sweep_tree/conf
+    - path: conf
       schema: file
       provider: main
     - path: ''

@@ -117,7 +117,7 @@ scheduler:
   total_steps: ${trainer.max_steps}
   warmup_steps: 0
   warmup_start_ratio: 0.01
-  time_budget: null
+  time_budget: ${trainer.max_time}
 trainer:
   _target_: lightning.pytorch.Trainer
   default_root_dir: ${paths.output_dir}

@@ -2,7 +2,7 @@ hydra:
   run:
     dir: runs/${now:%Y-%m-%d_%H-%M-%S_%f}
   sweep:
-    dir: multiruns/distillation/mic100
+    dir: multiruns/distillation/mic100_v2
     subdir: ${hydra.runtime.choices.distill_grid}_s${seed}
   launcher:
     _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
@@ -114,7 +114,7 @@ hydra:
   output_subdir: .hydra
   overrides:
     hydra:
-    - hydra.sweep.dir=multiruns/distillation/mic100
+    - hydra.sweep.dir=multiruns/distillation/mic100_v2
     - hydra.mode=MULTIRUN
     task:
     - seed=0
@@ -127,8 +127,8 @@ hydra:
     name: train
     chdir: false
     override_dirname: data.resolution=100,data.root=../shared/data/mic,data=blender,distill_grid=student_time_hashgrid_10N,experiment=distillation,seed=0
-    id: '11'
-    num: 11
+    id: '2'
+    num: 2
     config_name: train
     env_set: {}
     env_copy: []
@@ -151,7 +151,7 @@ hydra:
     - path: ''
       schema: structured
       provider: schema
-    output_dir: multiruns/distillation/mic100/student_time_hashgrid_10N_s0
+    output_dir: multiruns/distillation/mic100_v2/student_time_hashgrid_10N_s0
     choices:
       debug: null
       hparams_search: null
