@@ -16,6 +16,9 @@ import lightning.pytorch as pl
 import torch
 
 from nerf_lab.losses import HuberLoss, SSIMLoss
+from nerf_lab.files import write_json
+from nerf_lab.lightning_private import dump_checkpoint
+from nerf_lab.metrics import psnr
 
 log = logging.getLogger(__name__)
 
@@ -224,10 +227,14 @@ class CollapseGuard(pl.Callback):
     weights, and comes to the same verdict.)
     """
 
+    #: the default remedy ladder (nerf_lab.remedies)
+    DEFAULT_REMEDIES = ("mse_startup", "longer_startup", "lower_lr", "next_seed")
+
     def __init__(self, check_every: int = 50, probe_rays: int = 512, min_step: int = 200, patience: int = 4,
                  background_share: float = 0.9, colour_tol: float = 0.1, min_improvement_db: float = 0.5,
                  restart: bool = True, max_restarts: int = 2,
-                 remedies: tuple[str, ...] = ("mse_startup", "longer_startup", "lower_lr", "next_seed")) -> None:
+                 remedies: tuple[str, ...] = DEFAULT_REMEDIES,
+                 restarts_done: int = 0, next_remedy: str | None = None) -> None:
         from nerf_lab.errors import UserInputError
         from nerf_lab.remedies import REMEDIES
 
@@ -238,8 +245,9 @@ class CollapseGuard(pl.Callback):
         if unknown:
             raise UserInputError(f"callbacks.collapse_guard.remedies: unknown {unknown}; the remedies are {list(REMEDIES)}")
         self.remedies = list(remedies or ())
-        #: what the next restart would change (set by the run from the ladder; None: no restart left)
-        self.next_remedy: str | None = None
+        #: the restarts this run has had before this attempt, and what the next restart would change (the run
+        #: works it out from the ladder; None: no restart left)
+        self.restarts_done, self.next_remedy = int(restarts_done), next_remedy
         self.check_every, self.probe_rays, self.min_step, self.patience = check_every, probe_rays, min_step, patience
         self.background_share, self.colour_tol = background_share, colour_tol
         self.min_improvement_db = min_improvement_db
@@ -247,6 +255,7 @@ class CollapseGuard(pl.Callback):
         self.history: list[dict] = []
         self.collapse_step: int | None = None
         self.restart_requested = False
+        self.final_check: dict | None = None  # the final weights' measure (on_train_end)
         self._probe: dict[str, torch.Tensor] | None = None
 
     def on_fit_start(self, trainer, pl_module) -> None:
@@ -276,8 +285,7 @@ class CollapseGuard(pl.Callback):
         rgb = out["rgb"].float()
         bg = torch.zeros(3, device=rgb.device) if pl_module.background is None else pl_module.background.to(rgb)
         looks_empty = (rgb - bg).abs().amax(dim=-1) <= self.colour_tol
-        mse = torch.mean((rgb - probe["rgb"]) ** 2).clamp_min(1e-10)
-        return {"fg_opacity": float(out["opacity"].mean()), "fg_psnr": float(-10 * torch.log10(mse)),
+        return {"fg_opacity": float(out["opacity"].mean()), "fg_psnr": float(psnr(rgb, probe["rgb"])),
                 "fg_background_share": float(looks_empty.float().mean())}
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
@@ -307,7 +315,7 @@ class CollapseGuard(pl.Callback):
     def on_collapse(self, trainer, step: int) -> None:
         self.collapse_step = step
         distributed = int(getattr(trainer, "world_size", 1) or 1) > 1
-        will_restart = (self.restart and getattr(trainer, "collapse_restarts", 0) < self.max_restarts
+        will_restart = (self.restart and self.restarts_done < self.max_restarts
                         and self.next_remedy is not None and not distributed)
         log.warning(
             "collapse detected at step %d: the foreground training rays render as the background "
@@ -322,22 +330,36 @@ class CollapseGuard(pl.Callback):
             self.restart_requested = True
             trainer.should_stop = True
 
+    def on_train_end(self, trainer, pl_module) -> None:
+        """Measure the final weights once more: a run may come back after a collapse (training goes on
+        without a restart), or collapse after the last check."""
+        if self._probe is None or self.restart_requested:
+            return
+        was_training = pl_module.training
+        pl_module.eval()
+        self.final_check = {"step": trainer.global_step, **self.measure(pl_module)}
+        pl_module.train(was_training)
+
     def summary(self) -> dict:
+        """What the guard saw; ``final_looks_empty``: the final weights render more than ``background_share`` of
+        the probe rays as background (None: no final check, e.g. the guard was off)."""
+        final = getattr(self, "final_check", None)
         return {"collapse_detected": self.collapse_step is not None, "collapse_step": self.collapse_step,
-                "checks": len(self.history), "last_check": self.history[-1] if self.history else None}
+                "checks": len(self.history), "last_check": self.history[-1] if self.history else None,
+                "final_check": final,
+                "final_looks_empty": None if final is None else final["fg_background_share"] > self.background_share}
 
 
 def loss_hint(loss) -> str:
     """What to try first where the loss itself takes away the pull of the foreground's large early residuals
-    (docs/experiments.md: Experiments and the report, ``loss_zoo`` on mic: Huber and pure SSIM collapsed on
-    every seed where MSE and log-cosh trained; SSIM with loss.mse_weight=0.5 collapsed too); "" for other
+    (docs/startup.md: Why Huber and SSIM collapsed; SSIM's collapse: too few patches per batch); "" for other
     losses."""
     if isinstance(loss, HuberLoss):
         return (f"loss=mse or loss=log_cosh (Huber caps each residual's gradient at loss.delta={loss.delta:g}, "
                 "which weakens the pull of the foreground's large early residuals), ")
     if isinstance(loss, SSIMLoss) and loss.mse_weight < 1:
-        return ("loss=mse or loss=log_cosh (SSIM collapsed on a mostly empty real scene with loss.mse_weight 0 and "
-                "0.5, where they did not), ")
+        return ("more, smaller SSIM patches (data.n_patches up, data.patch_size down: with few patches many batches "
+                "hold only background, docs/startup.md: SSIM's collapse), loss=mse or loss=log_cosh, ")
     return ""
 
 
@@ -411,12 +433,11 @@ class InterruptCheckpoint(pl.Callback):
         if int(getattr(trainer, "world_size", 1) or 1) > 1:
             if not trainer.is_global_zero:
                 return
-            trainer.strategy.save_checkpoint(trainer._checkpoint_connector.dump_checkpoint(), self.saved)
+            trainer.strategy.save_checkpoint(dump_checkpoint(trainer), self.saved)
         else:
             trainer.save_checkpoint(self.saved)
         out = Path(trainer.default_root_dir)
         resume = f"python train.py ckpt_path={self.saved}"
-        from nerf_lab.run import write_json
 
         write_json(out / "metrics.json", {"status": "interrupted", "signal": which, "step": trainer.global_step,
                                           "checkpoint": str(self.saved), "resume": resume})

@@ -42,3 +42,10 @@ def render_chunk_for(device: torch.device, samples_per_ray: int, requested: int 
     free, _ = torch.cuda.mem_get_info(device)
     rays = int(0.25 * free // (max(1, samples_per_ray) * RENDER_BYTES_PER_SAMPLE))
     return max(CPU_RENDER_CHUNK, min(65536, rays // 1024 * 1024))
+
+
+def rank_and_world(trainer) -> tuple[int, int]:
+    """(global rank, world size) of a Lightning trainer's process; (0, 1) without a trainer."""
+    if trainer is None:
+        return 0, 1
+    return int(trainer.global_rank), int(trainer.world_size)

@@ -15,7 +15,6 @@ import hashlib
 import json
 import logging
 import math
-import os
 import time
 from contextlib import nullcontext
 from pathlib import Path
@@ -25,6 +24,7 @@ import lightning.pytorch as pl
 import torch
 from torch import Tensor
 
+from nerf_lab.files import write_atomically
 from nerf_lab.cameras import spherical_pose
 from nerf_lab.errors import UserInputError
 from nerf_lab.rendering import render_image
@@ -245,7 +245,9 @@ class Distillation(pl.Callback):
         datamodule = trainer.datamodule
         datamodule.setup(stage)
         self.load_teacher(getattr(datamodule, "fingerprint", None))
-        pl_module.distill_objective = self.objective
+        if getattr(pl_module, "distill_objective", None) is not self.objective:
+            raise RuntimeError("the system must be built with this distillation's objective "
+                               "(NeRFSystem(distill_objective=distillation.objective), as nerf_lab.run does)")
 
     def on_fit_start(self, trainer: pl.Trainer, pl_module: pl.LightningModule) -> None:
         teacher, datamodule = self.teacher, trainer.datamodule
@@ -273,7 +275,7 @@ class Distillation(pl.Callback):
         else:
             targets = self.render_targets(teacher, datamodule, poses, trainer, pl_module.device)
             self.cache_hit = False
-            self._save_atomically(targets, self.cache_file)
+            write_atomically(self.cache_file, lambda tmp: torch.save(targets, tmp))
         self.target_rays = sum(t["opacity"].numel() for t in (targets["train"], targets.get("novel")) if t)
         self._targets = targets
         datamodule.set_teacher_targets(targets["train"], targets.get("novel"), self.novel_fraction)
@@ -333,13 +335,6 @@ class Distillation(pl.Callback):
                 "sampling": teacher.sampling_key(), "precision": str(precision), "skip_empty_below": self.skip_empty_below,
                 "version": 1}
         return hashlib.sha256(json.dumps(what, sort_keys=True).encode()).hexdigest()[:24]
-
-    @staticmethod
-    def _save_atomically(obj: Any, path: Path) -> None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        torch.save(obj, tmp)
-        os.replace(tmp, path)
 
     def summary(self) -> dict[str, Any]:
         """For metrics.json."""

@@ -18,11 +18,15 @@ from torchmetrics.functional.image import structural_similarity_index_measure
 PSNR_CAP_DB = 100.0
 
 
+def psnr_from_mse(mse: Tensor) -> Tensor:
+    """PSNR in dB (data range 1) of a mean squared error, capped at ``PSNR_CAP_DB``. mse: any shape."""
+    return -10.0 * torch.log10(mse.float().clamp_min(10.0 ** (-PSNR_CAP_DB / 10.0)))
+
+
 def psnr(pred: Tensor, target: Tensor) -> Tensor:
     """PSNR in dB (data range 1), capped at ``PSNR_CAP_DB``. pred, target: (..., 3) or any equal shape."""
     with torch.autocast(device_type=pred.device.type, enabled=False):
-        mse = torch.mean((pred.float() - target.float()) ** 2)
-        return -10.0 * torch.log10(mse.clamp_min(10.0 ** (-PSNR_CAP_DB / 10.0)))
+        return psnr_from_mse(torch.mean((pred.float() - target.float()) ** 2))
 
 
 def ssim(pred: Tensor, target: Tensor) -> Tensor:

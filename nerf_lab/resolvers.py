@@ -38,7 +38,7 @@ def seed_list(count) -> str:
 
 def seconds_label(max_time: str) -> str:
     """``${nerf_lab.seconds_label:DD:HH:MM:SS}``: a budget as a dir-name label, e.g. ``00:00:02:30`` -> ``150s``."""
-    from nerf_lab.system import max_time_seconds
+    from nerf_lab.schedules import max_time_seconds
 
     return f"{round(max_time_seconds(str(max_time)))}s"
 

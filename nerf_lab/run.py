@@ -3,12 +3,10 @@ the run dir's ``metrics.json`` (quality and cost beside the resolved config)."""
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import sys
 import traceback
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +15,8 @@ import lightning.pytorch as pl
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from nerf_lab.callbacks import CollapseGuard
+from nerf_lab.files import write_json
+from nerf_lab.lightning_private import ddp_child_commands
 from nerf_lab.distill import Distillation
 
 log = logging.getLogger(__name__)
@@ -24,20 +24,6 @@ log = logging.getLogger(__name__)
 CONFIG_GROUPS = ("data", "preprocess", "model", "loss", "scheduler", "trainer", "callbacks", "distill", "logger",
                  "paths", "hydra", "experiment", "debug", "scale", "seeds", "distill_grid", "contrast_case",
                  "abc_setting", "budget_setting", "frontier_setting")
-
-
-def write_json(path: str | Path, payload: dict) -> None:
-    """Write JSON through a temporary file and a rename: readers never see half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(payload, indent=2, default=str, allow_nan=False)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    try:  # a failed write (a full disk) leaves the previous file as it was, and no temporary file
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
@@ -77,7 +63,7 @@ def startup_length(max_steps, max_time) -> tuple[int, float | None]:
     """The start-up's length for ``data.precrop_steps=auto`` / ``data.precrop_seconds=auto``: a fifth of the
     run's steps, at most 500 (a 300-step run crops 60, a 3500-step one 500), and, for a run with a wall-clock
     budget (``trainer.max_time``), also at most a fifth of that budget. Returns (steps, seconds or None)."""
-    from nerf_lab.system import max_time_seconds
+    from nerf_lab.schedules import max_time_seconds
 
     steps = STARTUP_MAX_STEPS
     if isinstance(max_steps, int) and max_steps >= 1:
@@ -242,9 +228,11 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
         metrics["distill"] = summary
     guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
     final = guard.summary() if guard else {"collapse_detected": False, "enabled": False}
-    # collapse_detected: in any attempt; final_collapsed: the attempt whose weights were tested
+    # collapse_detected: in any attempt; final_collapsed: the tested weights render the probe rays as background
+    # (measured at the end of training; without that measure, whether the tested attempt collapsed)
+    final_empty = final.get("final_looks_empty")
     metrics["collapse_guard"] = {**final, "collapse_detected": final["collapse_detected"] or bool(restarts),
-                                 "final_collapsed": final["collapse_detected"],
+                                 "final_collapsed": final["collapse_detected"] if final_empty is None else final_empty,
                                  "restarts": len(restarts), "attempts": restarts, "seed": cfg.seed,
                                  "remedies": [a["change"] for a in restarts]}
     if trainer.is_global_zero:
@@ -285,8 +273,6 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
     be (``cfg`` and the saved recipe then hold the config that made the final weights); under DDP the
     guard does not restart (:class:`~nerf_lab.callbacks.CollapseGuard`). Returns (system, trainer,
     callbacks, the collapsed attempts, each with the remedy applied after it)."""
-    import copy
-
     from nerf_lab.remedies import apply_next
 
     out = Path(cfg.paths.output_dir)
@@ -296,19 +282,16 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
     distillation = None
     while True:
         pl.seed_everything(cfg.seed, workers=True, verbose=False)
-        system = hydra.utils.instantiate(cfg.system)
-        system.preprocess = getattr(datamodule, "preprocess", None)
-        callbacks = [hydra.utils.instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c is not None]
         if cfg.get("distill"):  # the teacher loads once, even across restarts
             distillation = distillation or hydra.utils.instantiate(cfg.distill)
+        system = hydra.utils.instantiate(cfg.system, preprocess=getattr(datamodule, "preprocess", None),
+                                         distill_objective=distillation.objective if distillation else None)
+        callbacks = build_callbacks(cfg, len(attempts), rungs_used)
+        if distillation is not None:
             callbacks.append(distillation)
         loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
         trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-        trainer.collapse_restarts = len(attempts)  # read by the guard: may it restart again?
         guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
-        if guard is not None:  # what a restart would change (on a copy: nothing changes unless it restarts)
-            pending = apply_next(copy.deepcopy(cfg), guard.remedies, rungs_used)
-            guard.next_remedy = pending[2] if pending is not None else None
         if trainer.world_size > 1:  # one line before any DDP process is started
             check_distributed(trainer.world_size, datamodule, distillation)
         if job is not None:
@@ -336,11 +319,31 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
         log.warning("restart %d after a collapse: %s", len(attempts), change)
 
 
+def build_callbacks(cfg: DictConfig, restarts_done: int, rungs_used: int) -> list[pl.Callback]:
+    """``cfg.callbacks``, built; the collapse guard with the restarts this run has had and what its next
+    restart would change (the next rung of its ladder that changes ``cfg``, worked out on a copy)."""
+    import copy
+
+    from nerf_lab.remedies import REMEDIES, apply_next
+
+    built = []
+    for node in (cfg.get("callbacks") or {}).values():
+        if node is None:
+            continue
+        if str(node.get("_target_", "")).endswith(".CollapseGuard"):
+            ladder = list(node.get("remedies") or ()) if "remedies" in node else list(CollapseGuard.DEFAULT_REMEDIES)
+            pending = (apply_next(copy.deepcopy(cfg), ladder, rungs_used)
+                       if all(r in REMEDIES for r in ladder) else None)  # (an unknown name: the guard says so)
+            built.append(hydra.utils.instantiate(node, restarts_done=restarts_done,
+                                                 next_remedy=pending[2] if pending is not None else None))
+        else:
+            built.append(hydra.utils.instantiate(node))
+    return built
+
+
 def take_startup(cfg: DictConfig, datamodule) -> None:
     """After a remedy, the data module (its views loaded once) takes the start-up of ``cfg.data``."""
-    datamodule.precrop_steps = int(cfg.data.get("precrop_steps") or 0)
-    seconds = cfg.data.get("precrop_seconds")
-    datamodule.precrop_seconds = None if seconds is None else float(seconds)
+    datamodule.use_startup(cfg.data.get("precrop_steps") or 0, cfg.data.get("precrop_seconds"))
 
 
 def check_distributed(world_size: int, datamodule, distillation=None) -> None:
@@ -421,7 +424,7 @@ def ddp_child_command(local_rank: int) -> tuple[list[str], str]:
     """The command line (and working dir) of DDP process ``local_rank`` of this Hydra job, for Lightning's
     launcher (:func:`hydra_ddp_children`).
 
-    Lightning's own (``_hydra_subprocess_cmd``) re-runs ``sys.argv`` with ``hydra.run.dir=<hydra.run.dir>``.
+    Lightning's own re-runs ``sys.argv`` with ``hydra.run.dir=<hydra.run.dir>``.
     In a multirun that starts the whole sweep again (``-m seed=0,1``) in every DDP process, and
     ``hydra.run.dir`` is not the job's dir (a fresh ``runs/<timestamp>``); in a job that a launcher plugin
     runs in a worker (joblib), ``sys.argv`` is the worker's. This one is a single run of this job: the
@@ -458,22 +461,10 @@ def ddp_child_command(local_rank: int) -> tuple[list[str], str]:
     return command, get_original_cwd()
 
 
-@contextmanager
 def hydra_ddp_children():
     """Within it, Lightning's DDP launcher starts the DDP processes of a Hydra job with
     :func:`ddp_child_command`."""
-    from lightning.pytorch.strategies.launchers import subprocess_script
-
-    original = getattr(subprocess_script, "_hydra_subprocess_cmd", None)
-    if original is None:  # another Lightning: its own command (wrong inside a multirun)
-        log.warning("lightning has no _hydra_subprocess_cmd: DDP processes get Lightning's own command line")
-        yield
-        return
-    subprocess_script._hydra_subprocess_cmd = ddp_child_command
-    try:
-        yield
-    finally:
-        subprocess_script._hydra_subprocess_cmd = original
+    return ddp_child_commands(ddp_child_command)
 
 
 def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str, Any]:

@@ -4,7 +4,6 @@ the test pass that writes renders and per-view metrics."""
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
@@ -14,68 +13,15 @@ import torch
 from torch import Tensor, nn
 
 from nerf_lab import metrics
-from nerf_lab.device import render_chunk_for
+from nerf_lab.device import rank_and_world, render_chunk_for
+from nerf_lab.lightning_private import attached_trainer
 from nerf_lab.rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
+# old run recipes name the schedule nerf_lab.system.exponential_decay: it is still found here
+from nerf_lab.schedules import exponential_decay, max_time_seconds, warmup_factor  # noqa: F401
 from nerf_lab.seeding import OCCUPANCY_CELLS, STEP_JITTER, derived_seed, run_seed
 from nerf_lab.visualize import save_depth_png, save_gif, save_png
 
 log = logging.getLogger(__name__)
-
-
-def warmup_factor(step: int, warmup_steps: int, start_ratio: float) -> float:
-    """mip-NeRF's learning-rate delay: from ``start_ratio`` up to 1 over ``warmup_steps`` along a quarter sine
-    (1 from ``warmup_steps`` on; 1 always when ``warmup_steps`` is 0)."""
-    if warmup_steps <= 0:
-        return 1.0
-    return start_ratio + (1.0 - start_ratio) * math.sin(0.5 * math.pi * min(step / warmup_steps, 1.0))
-
-
-def max_time_seconds(max_time) -> float | None:
-    """Lightning's ``trainer.max_time`` (``"DD:HH:MM:SS"``, a dict of timedelta fields, or None) in seconds."""
-    if max_time is None:
-        return None
-    if isinstance(max_time, str):
-        from nerf_lab.errors import UserInputError
-
-        parts = max_time.split(":")
-        if len(parts) != 4 or not all(p.strip().isdigit() for p in parts):
-            raise UserInputError(f"trainer.max_time must be DD:HH:MM:SS, got {max_time!r}")
-        days, hours, minutes, seconds = (int(p) for p in parts)
-        return float(((days * 24 + hours) * 60 + minutes) * 60 + seconds)
-    import datetime
-
-    return datetime.timedelta(**dict(max_time)).total_seconds()
-
-
-def exponential_decay(optimizer: torch.optim.Optimizer, final_ratio: float, total_steps: int,
-                      warmup_steps: int = 0, warmup_start_ratio: float = 0.01, time_budget=None,
-                      clock: Callable[[], float] = time.monotonic) -> torch.optim.lr_scheduler.LambdaLR:
-    """Learning rate decayed exponentially from its initial value to ``final_ratio`` × it at ``total_steps``
-    (NeRF decays to 0.1× over its run), times a warm-up over the first ``warmup_steps`` that starts at
-    ``warmup_start_ratio`` × (mip-NeRF's ``lr_delay_steps``/``lr_delay_mult``; it keeps the first large
-    Adam steps from pushing a background-heavy scene into the empty-scene collapse).
-
-    ``time_budget`` (``trainer.max_time``'s value): the decay's progress is the larger of the steps' and
-    the wall clock's (``clock``, from the scheduler's creation) share of their budgets, so that a run cut
-    by the clock ends decayed to ``final_ratio`` as one cut by its steps does."""
-    if not 0 < final_ratio <= 1 or total_steps < 1:
-        raise ValueError(f"need 0 < final_ratio <= 1 and total_steps >= 1, got {final_ratio}, {total_steps}")
-    if warmup_steps < 0 or not 0 < warmup_start_ratio <= 1:
-        from nerf_lab.errors import UserInputError
-
-        raise UserInputError(f"scheduler: need warmup_steps >= 0 and 0 < warmup_start_ratio <= 1, got {warmup_steps}, {warmup_start_ratio}")
-    budget_s = max_time_seconds(time_budget)
-    start = clock()
-
-    def factor(step: int) -> float:
-        # with a time budget (the run's trainer.max_time), the decay follows whichever of the steps and the
-        # clock is further along, so a run that the clock stops has decayed all the same
-        progress = min(step, total_steps) / total_steps
-        if budget_s:
-            progress = max(progress, min(1.0, (clock() - start) / budget_s))
-        return final_ratio ** progress * warmup_factor(step, warmup_steps, warmup_start_ratio)
-
-    return torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
 
 
 def last_delta(last_interval: str) -> float | None:
@@ -125,6 +71,8 @@ class NeRFSystem(pl.LightningModule):
         startup_loss: nn.Module | None = None,
         ndc: Mapping[str, float] | None = None,
         contract: bool = False,
+        preprocess=None,
+        distill_objective=None,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
@@ -158,10 +106,12 @@ class NeRFSystem(pl.LightningModule):
         # metric networks live in a plain dict, never as submodules: their weights stay out of checkpoints
         self._metric_nets: dict[str, nn.Module | None] = {}
         self.metric_notes: dict[str, dict] = {}
-        # set by nerf_lab.distill.Distillation: the loss terms then come from it (and the teacher's targets)
-        self.distill_objective = None
-        # set by nerf_lab.run from conf/preprocess: renders are compared in its evaluate_in space
-        self.preprocess = None
+        # a distillation's objective (nerf_lab.distill.Distillation.objective): the loss terms then come from it
+        # (and the teacher's targets); None: the photometric loss alone
+        self.distill_objective = distill_objective
+        # the data module's preprocessing (conf/preprocess, e.g. contrast): renders are compared in its
+        # evaluate_in space; None: none
+        self.preprocess = preprocess
         self.recent_train_mse: list[float] = []  # fine-pass MSE against the ground truth, the last 50 steps
         if int(max_skipped_in_row) < 1:
             from nerf_lab.errors import UserInputError
@@ -234,7 +184,7 @@ class NeRFSystem(pl.LightningModule):
         self.update_occupancy(step)
         n_rays = batch["origins"].shape[0]
         step_rows = self._micro_batch_rows(batch)
-        rank, world_size = self._rank_and_world()
+        rank, world_size = rank_and_world(attached_trainer(self))
         distributed = world_size > 1
         if distributed:
             self._draw_jitter_before_share(step, rank, n_rays, step_rows)
@@ -306,7 +256,7 @@ class NeRFSystem(pl.LightningModule):
             self.log("train/occupied_fraction", self.occupancy.occupied_fraction())
         if gt_values:
             self.recent_train_mse = [*self.recent_train_mse[-49:], float(fine_sse) / gt_values]
-            self.log("train/psnr", -10.0 * torch.log10((fine_sse / gt_values).clamp_min(1e-10)), prog_bar=True)
+            self.log("train/psnr", metrics.psnr_from_mse(fine_sse / gt_values), prog_bar=True)
 
     def update_occupancy(self, step: int) -> None:
         """Re-measure the occupancy grid from the density of the field that renders (the fine one where there
@@ -333,12 +283,6 @@ class NeRFSystem(pl.LightningModule):
         return fine_sse, gt_values + gt.numel()
 
     # ---------------------------------------------------------------- DDP
-    def _rank_and_world(self) -> tuple[int, int]:
-        trainer = self._trainer
-        if trainer is None:
-            return 0, 1
-        return int(trainer.global_rank), int(trainer.world_size)
-
     def _reduce_step(self, ok: bool, fine_sse: Tensor, gt_values: int, logged: dict[str, Tensor], names: list[str]):
         """The step's one all-reduce under DDP (a collective: every rank calls it, with the same ``names``):
         whether every rank's loss is finite, and the job's loss terms and fine-pass squared error, which are
@@ -495,7 +439,7 @@ class NeRFSystem(pl.LightningModule):
 
         extent = self._depth_extent(self._test_renders)
         mine = list(self.test_records)
-        if self._rank_and_world()[1] > 1:
+        if rank_and_world(attached_trainer(self))[1] > 1:
             shares = gather_objects(self.trainer, {"records": mine, "render_seconds": self.render_seconds,
                                                    "samples": self.render_samples_per_ray, "extent": extent})
             self.test_records = sorted((r for share in shares for r in share["records"]), key=lambda r: r["view"])

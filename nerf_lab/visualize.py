@@ -3,7 +3,6 @@ and a rename, so an interrupted run never leaves a half-written image."""
 
 from __future__ import annotations
 
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -12,22 +11,17 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from nerf_lab.files import write_atomically
+
 
 def to_uint8(image: Tensor) -> np.ndarray:
     """(H, W, C) or (H, W) floats in [0, 1] -> uint8 array."""
     return (image.detach().float().clamp(0, 1).cpu().numpy() * 255.0 + 0.5).astype(np.uint8)
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def save_png(path: str | Path, image: Tensor) -> None:
     """Save an (H, W, 3) or (H, W) image in [0, 1] as an 8-bit PNG."""
-    _atomic_write(Path(path), lambda p: iio.imwrite(p, to_uint8(image), extension=".png"))
+    write_atomically(Path(path), lambda p: iio.imwrite(p, to_uint8(image), extension=".png"))
 
 
 def depth_to_rgb(depth: Tensor, opacity: Tensor, depth_range: tuple[float, float]) -> Tensor:
@@ -48,15 +42,15 @@ def save_depth_png(path: str | Path, depth: Tensor, opacity: Tensor, depth_range
 def save_gif(path: str | Path, frames: Sequence[Tensor], fps: float = 15.0) -> None:
     """Save (H, W, 3) frames in [0, 1] as a looping GIF."""
     stack = np.stack([to_uint8(f) for f in frames])
-    _atomic_write(Path(path), lambda p: iio.imwrite(p, stack, extension=".gif", duration=1000.0 / fps, loop=0))
+    write_atomically(Path(path), lambda p: iio.imwrite(p, stack, extension=".gif", duration=1000.0 / fps, loop=0))
 
 
 def save_figure(fig, path: str | Path) -> None:
     """Save a matplotlib figure (format from the suffix), atomically."""
     path = Path(path)
-    _atomic_write(path, lambda p: fig.savefig(p, format=path.suffix.lstrip(".") or "png"))
+    write_atomically(path, lambda p: fig.savefig(p, format=path.suffix.lstrip(".") or "png"))
 
 
 def write_text_atomically(path: str | Path, text: str) -> None:
     """Write a text file (a report's markdown or CSV) through a temporary file and a rename."""
-    _atomic_write(Path(path), lambda p: p.write_text(text))
+    write_atomically(Path(path), lambda p: p.write_text(text))

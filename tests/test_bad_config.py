@@ -20,7 +20,8 @@ from omegaconf import OmegaConf
 from nerf_lab.cli import exit_on_user_error
 from nerf_lab.config_checks import check_config, check_data, check_output_dir, check_values, source_key
 from nerf_lab.errors import UserInputError
-from nerf_lab.run import derive_settings, resume_config, train, write_json
+from nerf_lab.files import write_json
+from nerf_lab.run import derive_settings, resume_config, train
 from nerf_lab.runs import load_system, resolve_checkpoint
 
 
@@ -338,12 +339,12 @@ def test_a_batch_larger_than_the_data_is_refused_after_loading_it(tmp_path, blen
 
 
 def test_a_patch_larger_than_the_image_is_refused_after_loading_it(tmp_path, blender_scene):
-    cfg = compose_train([*TINY, "loss=ssim", "data=blender", f"data.root={blender_scene}", "data.resolution=8"],
-                        tmp_path / "run")  # loss=ssim: 16x16 patches
+    cfg = compose_train([*TINY, "loss=ssim", "data=blender", f"data.root={blender_scene}", "data.resolution=4"],
+                        tmp_path / "run")  # loss=ssim: 8x8 patches
     with pytest.raises(UserInputError) as err:
         train(cfg)
-    assert one_line(err) == ("data.patch_size=16: expected at most 8, the training images' smaller side "
-                             "(8x8 pixels); lower it or raise data.resolution")
+    assert one_line(err) == ("data.patch_size=8: expected at most 4, the training images' smaller side "
+                             "(4x4 pixels); lower it or raise data.resolution")
     assert not (tmp_path / "run" / "checkpoints").exists()
 
 

@@ -14,7 +14,7 @@ from omegaconf import OmegaConf
 from nerf_lab.callbacks import CollapseGuard, foreground_mask
 from nerf_lab.data.datamodule import RayBatchSampler, central_ray_indices
 from nerf_lab.run import train
-from nerf_lab.system import exponential_decay, warmup_factor
+from nerf_lab.schedules import exponential_decay, warmup_factor
 
 #: The guard on a short leash: judge from step 4, two collapsed checks in a row.
 QUICK_GUARD = ["callbacks.collapse_guard.check_every=2", "callbacks.collapse_guard.min_step=4",
@@ -82,6 +82,20 @@ def test_guard_fires_on_a_forced_collapse_and_records_it(tmp_path, scene_cache, 
     assert written["collapse_guard"]["collapse_detected"] is True
 
 
+def test_final_collapsed_is_measured_on_the_final_weights(tmp_path, scene_cache):
+    """A run that collapses and comes back (training goes on without a restart): the guard records the
+    collapse, and its final check on the final weights says they are not empty."""
+    cfg = compose_train([*TINY, *QUICK_GUARD, "trainer.max_steps=24", "callbacks.collapse_guard.restart=false",
+                         "system.lpips_nets=[]", "system.turntable_frames=0", f"paths.cache_dir={scene_cache}"],
+                        tmp_path / "run")
+    for name in ("coarse_field", "fine_field"):
+        cfg.system[name]._target_ = "collapse_fields.EmptyAtFirstField"
+    guard = train(cfg)[0]["collapse_guard"]
+    assert guard["collapse_detected"] is True and guard["collapse_step"] == 4
+    assert guard["final_check"]["step"] == 24 and guard["final_check"]["fg_background_share"] < 0.9
+    assert guard["final_looks_empty"] is False and guard["final_collapsed"] is False
+
+
 def test_guard_stays_quiet_on_a_healthy_run(tmp_path, scene_cache):
     cfg = compose_train([*TINY, *QUICK_GUARD, "trainer.max_steps=12", "system.lpips_nets=[]",
                          f"paths.cache_dir={scene_cache}"], tmp_path / "run")
@@ -108,6 +122,7 @@ def test_a_restart_applies_its_remedy_records_it_and_keeps_the_run_dir_consisten
     assert guard["attempts"][0]["change"] == "start-up 2 -> 5 steps" and guard["remedies"] == ["start-up 2 -> 5 steps"]
     assert metrics["startup"]["precrop_steps"] == 5 and metrics["startup"]["steps_trained"] == 5
     assert guard["seed"] == 0 and guard["final_collapsed"] is True  # the second attempt collapsed too: no more restarts
+    assert guard["final_check"]["step"] == 10 and guard["final_check"]["fg_background_share"] == 1.0
     assert guard["collapse_detected"] is True
     assert metrics["cost"]["restarts_wall_s"] > 0 and metrics["cost"]["steps"] == 10
     # the collapsed attempt's files moved aside; the run dir's own are the final attempt's
@@ -190,6 +205,60 @@ def test_huber_collapses_without_the_mse_start_up_and_trains_with_it(tmp_path, s
     assert with_mse["quality"]["test"]["psnr"] > without["quality"]["test"]["psnr"] + 3.0
 
 
+def background_only_batch_share(views, patch_size: int, n_patches: int, draws: int = 1000) -> float:
+    """The share of ``draws`` patch batches (the training sampler's) without one foreground pixel."""
+    from nerf_lab.data.datamodule import PatchBatches
+
+    fg = foreground_mask(views.images, views.alphas, torch.ones(3)).float()[..., None]
+    batches = PatchBatches(views, patch_size, n_patches, draws, extras={"fg": fg})
+    torch.manual_seed(0)
+    return sum(float(batches[k]["fg"].sum()) == 0.0 for k in range(draws)) / draws
+
+
+def test_four_ssim_patches_leave_a_third_of_a_thin_scenes_batches_background_only(tmp_path):
+    """SSIM's collapse, its statistic: on the thin scene at 100 px (~4% of the pixels the object), four 16x16
+    patches per batch (SSIM's former default) miss the object in about a third of the batches, and an SSIM
+    step on background only pulls the field towards the empty scene with nothing pulling back; sixteen 8x8
+    patches, the same 1024 rays, miss it in far fewer. The same number of rays lands on the object either way
+    (on average): what differs is how often a step holds none."""
+    import yaml
+
+    from nerf_lab.data.blender import load_split
+    from nerf_lab.data.simulator import simulate_scene
+
+    spec = yaml.safe_load((Path(__file__).parents[1] / "conf" / "scene" / "thin.yaml").read_text())
+    spec["cameras"]["views"] = {"train": 20, "val": 1, "test": 1}
+    views = load_split(simulate_scene(spec, tmp_path / "thin"), "train", 100)
+    four, sixteen = background_only_batch_share(views, 16, 4), background_only_batch_share(views, 8, 16)
+    assert four > 0.25 and sixteen < 0.5 * four, (four, sixteen)
+
+
+#: The thin scene at 100 px for 600 steps (a 120-step MSE start-up), like mic at 100x100, the guard watching
+#: without restarts, so that the final weights say whether the field came back.
+THIN_100_600 = [*(o for o in THIN_150 if not o.startswith(("data.resolution=", "trainer.max_steps=", "callbacks.collapse_guard.min_step="))),
+                "data.resolution=100", "trainer.max_steps=600", "seed=1", "callbacks.collapse_guard.min_step=50",
+                "trainer.precision=32-true"]
+
+
+@pytest.mark.slow  # two 600-step runs of the CPU preset at 100 px (~80 s each, Intel Xeon, 2 cores)
+def test_ssim_with_four_patches_collapses_after_the_start_up_and_the_default_patches_train(tmp_path, scene_cache):
+    """SSIM's cause, at test scale: with four 16x16 patches per batch, many batches of a mostly empty scene hold
+    only background, whose SSIM a white render maximises; once the start-up's central crop ends, the field
+    empties (seed 1: at step 175, and it stays empty). The default, sixteen 8x8 patches of the same 1024 rays,
+    puts the object in nearly every batch and trains."""
+    common = [*THIN_100_600, "loss=ssim", f"paths.cache_dir={scene_cache}"]
+    four, _ = train(compose_train([*common, "data.patch_size=16", "data.n_patches=4", "loss.window=11"],
+                                  tmp_path / "four"))
+    sixteen, _ = train(compose_train(common, tmp_path / "sixteen"))
+    assert four["startup"]["steps_trained"] == sixteen["startup"]["steps_trained"] == 120
+    assert four["collapse_guard"]["collapse_detected"] is True
+    assert four["collapse_guard"]["last_check"]["fg_background_share"] > 0.9
+    assert sixteen["collapse_guard"]["collapse_detected"] is False
+    assert sixteen["collapse_guard"]["last_check"]["fg_background_share"] < 0.5
+    # the four-patch run's final weights render the empty scene (15.75 dB measured, the white image)
+    assert sixteen["quality"]["test"]["psnr"] > four["quality"]["test"]["psnr"] + 10.0
+
+
 def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog):
     from types import SimpleNamespace
 
@@ -197,7 +266,7 @@ def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog)
     from nerf_lab.losses import HuberLoss, LogCoshLoss, MSELoss, SSIMLoss
 
     assert "loss.delta=0.1" in loss_hint(HuberLoss(0.1)) and "loss=mse" in loss_hint(HuberLoss(0.1))
-    assert "loss=mse" in loss_hint(SSIMLoss()) and "loss=mse" in loss_hint(SSIMLoss(mse_weight=0.5))
+    assert "data.n_patches" in loss_hint(SSIMLoss()) and "loss=mse" in loss_hint(SSIMLoss(mse_weight=0.5))
     assert loss_hint(SSIMLoss(mse_weight=1.0)) == loss_hint(MSELoss()) == loss_hint(LogCoshLoss()) == loss_hint(None) == ""
     guard = CollapseGuard(restart=False)
     guard.history = [{"fg_background_share": 1.0, "fg_opacity": 0.0, "fg_psnr": 4.3}]

@@ -232,7 +232,7 @@ def test_every_run_records_the_machine(tiny_cfg):
 
 
 def test_the_lr_decay_follows_a_time_budget():
-    from nerf_lab.system import exponential_decay, max_time_seconds
+    from nerf_lab.schedules import exponential_decay, max_time_seconds
 
     assert max_time_seconds("00:00:10:00") == 600 and max_time_seconds({"minutes": 2}) == 120
     assert max_time_seconds(None) is None

@@ -15,6 +15,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from nerf_lab.cameras import pixel_rays, rays_from_pose, spherical_pose
 from nerf_lab.data.blender import ViewSet, load_split
+from nerf_lab.device import rank_and_world
 from nerf_lab.errors import UserInputError
 from nerf_lab.seeding import PRECROP_RAYS, RAY_ORDER, batches_trained, derived_seed, run_seed
 
@@ -418,8 +419,8 @@ class NeRFDataModule(pl.LightningDataModule):
                 (precrop_seconds is not None and not precrop_seconds > 0):
             raise UserInputError(f"need data.precrop_steps >= 0 (or auto), 0 < data.precrop_frac <= 1 and "
                                  f"data.precrop_seconds > 0 or null, got {precrop_steps}, {precrop_frac}, {precrop_seconds}")
-        self.precrop_steps, self.precrop_frac = int(precrop_steps), float(precrop_frac)
-        self.precrop_seconds = None if precrop_seconds is None else float(precrop_seconds)
+        self.precrop_frac = float(precrop_frac)
+        self.use_startup(precrop_steps, precrop_seconds)
         self.splits: dict[str, ViewSet] = {}
         self.fingerprint: dict | None = None
         # a preprocessing transform (nerf_lab.data.contrast): training images go through it; val/test keep
@@ -440,6 +441,12 @@ class NeRFDataModule(pl.LightningDataModule):
         from nerf_lab.data.scenes import load_scene_spec
 
         return ensure_scene(load_scene_spec(self.scene), self.cache_dir)
+
+    def use_startup(self, precrop_steps: int, precrop_seconds: float | None = None) -> None:
+        """The start-up the training batches follow from now on: ``precrop_steps`` steps, or fewer where
+        ``precrop_seconds`` pass first (a collapse restart's remedy changes it; the views stay loaded)."""
+        self.precrop_steps = int(precrop_steps or 0)
+        self.precrop_seconds = None if precrop_seconds is None else float(precrop_seconds)
 
     def prepare_data(self) -> None:
         self._dir = self.scene_dir  # generates a simulated scene once, before any process reads it
@@ -539,19 +546,12 @@ class NeRFDataModule(pl.LightningDataModule):
         n, height, width, _ = images.shape
         precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
         trainer = getattr(self, "trainer", None)
-        rank, world_size = self._rank_and_world()
+        rank, world_size = rank_and_world(getattr(self, "trainer", None))
         self.check_world_size(world_size)
         sampler = RayBatchSampler(len(dataset), self.batch_size, precrop, self.precrop_steps,
                                   step_source=(lambda: batches_trained(trainer)) if trainer is not None else None,
                                   rank=rank, world_size=world_size, precrop_seconds=self.precrop_seconds)
         return DataLoader(dataset, sampler=sampler, batch_size=None, collate_fn=_unbatched)
-
-    def _rank_and_world(self) -> tuple[int, int]:
-        """(global rank, world size) of the trainer this data module serves; (0, 1) without one."""
-        trainer = getattr(self, "trainer", None)
-        if trainer is None:
-            return 0, 1
-        return int(trainer.global_rank), int(trainer.world_size)
 
     def check_world_size(self, world_size: int, novel_fraction: float | None = None) -> None:
         """What training with ``world_size`` DDP processes needs of the data (one line, a
@@ -582,7 +582,7 @@ class NeRFDataModule(pl.LightningDataModule):
     def test_dataloader(self) -> DataLoader:
         """The test views; under DDP this process's share of them (:class:`ViewShare`): the processes test
         disjoint views and ``NeRFSystem.on_test_epoch_end`` gathers the records."""
-        rank, world_size = self._rank_and_world()
+        rank, world_size = rank_and_world(getattr(self, "trainer", None))
         views = ImageViews(self.splits["test"], self.enhanced.get("test"))
         if world_size > 1:
             views = ViewShare(views, rank, world_size)

@@ -114,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
     with exit_on_user_error():
         curves = [read_curve(run, label) for run, label in zip(args.runs, labels)]
     plot(curves, args.out)
-    from nerf_lab.run import write_json
+    from nerf_lab.files import write_json
 
     write_json(args.out.with_suffix(".json"), {"curves": [asdict(c) for c in curves]})
     print(markdown(curves))

@@ -1,0 +1,5 @@
+- seed=1
+- loss=ssim
+- experiment=loss_zoo
+- seeds=3
+- trainer.precision=32-true

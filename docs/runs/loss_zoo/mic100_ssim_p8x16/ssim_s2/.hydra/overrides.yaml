@@ -1,0 +1,8 @@
+- seed=2
+- loss=ssim
+- experiment=loss_zoo
+- data=blender
+- data.root=../shared/data/mic
+- data.resolution=100
+- seeds=3
+- trainer.precision=32-true
