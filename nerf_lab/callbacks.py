@@ -15,9 +15,9 @@ from pathlib import Path
 import lightning.pytorch as pl
 import torch
 
-from nerf_lab.losses import HuberLoss, SSIMLoss
 from nerf_lab.files import write_json
 from nerf_lab.lightning_private import dump_checkpoint
+from nerf_lab.losses import HuberLoss, SSIMLoss
 from nerf_lab.metrics import psnr
 
 log = logging.getLogger(__name__)
@@ -236,15 +236,12 @@ class CollapseGuard(pl.Callback):
                  remedies: tuple[str, ...] = DEFAULT_REMEDIES,
                  restarts_done: int = 0, next_remedy: str | None = None) -> None:
         from nerf_lab.errors import UserInputError
-        from nerf_lab.remedies import REMEDIES
+        from nerf_lab.remedies import check_ladder
 
         if check_every < 1 or probe_rays < 1 or patience < 1 or max_restarts < 0:
             raise UserInputError("callbacks.collapse_guard: check_every, probe_rays and patience must be >= 1, "
                              "max_restarts >= 0")
-        unknown = [r for r in remedies or () if r not in REMEDIES]
-        if unknown:
-            raise UserInputError(f"callbacks.collapse_guard.remedies: unknown {unknown}; the remedies are {list(REMEDIES)}")
-        self.remedies = list(remedies or ())
+        self.remedies = check_ladder(remedies)
         #: the restarts this run has had before this attempt, and what the next restart would change (the run
         #: works it out from the ladder; None: no restart left)
         self.restarts_done, self.next_remedy = int(restarts_done), next_remedy
@@ -343,7 +340,7 @@ class CollapseGuard(pl.Callback):
     def summary(self) -> dict:
         """What the guard saw; ``final_looks_empty``: the final weights render more than ``background_share`` of
         the probe rays as background (None: no final check, e.g. the guard was off)."""
-        final = getattr(self, "final_check", None)
+        final = self.final_check
         return {"collapse_detected": self.collapse_step is not None, "collapse_step": self.collapse_step,
                 "checks": len(self.history), "last_check": self.history[-1] if self.history else None,
                 "final_check": final,

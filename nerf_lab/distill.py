@@ -24,9 +24,9 @@ import lightning.pytorch as pl
 import torch
 from torch import Tensor
 
-from nerf_lab.files import write_atomically
 from nerf_lab.cameras import spherical_pose
 from nerf_lab.errors import UserInputError
+from nerf_lab.files import write_atomically
 from nerf_lab.rendering import render_image
 
 log = logging.getLogger(__name__)

@@ -22,7 +22,11 @@ def write_atomically(path: str | Path, write: Callable[[Path], None]) -> None:
         raise
 
 
+def write_text_atomically(path: str | Path, text: str) -> None:
+    """A text file (a report's markdown or CSV, a json), written atomically."""
+    write_atomically(path, lambda tmp: tmp.write_text(text))
+
+
 def write_json(path: str | Path, payload: dict) -> None:
     """``payload`` as indented JSON (no NaN: strict JSON), written atomically."""
-    text = json.dumps(payload, indent=2, default=str, allow_nan=False)
-    write_atomically(path, lambda tmp: tmp.write_text(text))
+    write_text_atomically(path, json.dumps(payload, indent=2, default=str, allow_nan=False))

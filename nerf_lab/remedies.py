@@ -72,6 +72,17 @@ REMEDIES: dict[str, Callable[[DictConfig], str | None]] = {
     "mse_startup": mse_startup, "longer_startup": longer_startup, "lower_lr": lower_lr, "next_seed": next_seed}
 
 
+def check_ladder(ladder) -> list[str]:
+    """``callbacks.collapse_guard.remedies`` as a list, every name a remedy (else a one-line error)."""
+    from nerf_lab.errors import UserInputError
+
+    ladder = list(ladder or ())
+    unknown = [r for r in ladder if r not in REMEDIES]
+    if unknown:
+        raise UserInputError(f"callbacks.collapse_guard.remedies: unknown {unknown}; the remedies are {list(REMEDIES)}")
+    return ladder
+
+
 def apply_next(cfg: DictConfig, ladder: list[str], tried: int) -> tuple[int, str, str] | None:
     """Apply the first remedy of ``ladder[tried:]`` that changes ``cfg``. Returns (how many rungs of the
     ladder are used up now, its name, what it changed), or None when none is left that changes anything."""

@@ -95,7 +95,8 @@ def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, 
     (rgb | depth), ``poses.json``; returns a summary (frames, seconds per frame, the files)."""
     from tqdm import tqdm
 
-    from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_gif, save_png, write_text_atomically
+    from nerf_lab.files import write_text_atomically
+    from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_gif, save_png
 
     out_dir = Path(out_dir)
     renders, seconds = [], []

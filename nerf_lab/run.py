@@ -324,16 +324,15 @@ def build_callbacks(cfg: DictConfig, restarts_done: int, rungs_used: int) -> lis
     restart would change (the next rung of its ladder that changes ``cfg``, worked out on a copy)."""
     import copy
 
-    from nerf_lab.remedies import REMEDIES, apply_next
+    from nerf_lab.remedies import apply_next, check_ladder
 
     built = []
     for node in (cfg.get("callbacks") or {}).values():
         if node is None:
             continue
         if str(node.get("_target_", "")).endswith(".CollapseGuard"):
-            ladder = list(node.get("remedies") or ()) if "remedies" in node else list(CollapseGuard.DEFAULT_REMEDIES)
-            pending = (apply_next(copy.deepcopy(cfg), ladder, rungs_used)
-                       if all(r in REMEDIES for r in ladder) else None)  # (an unknown name: the guard says so)
+            ladder = check_ladder(node.get("remedies", CollapseGuard.DEFAULT_REMEDIES))
+            pending = apply_next(copy.deepcopy(cfg), ladder, rungs_used)
             built.append(hydra.utils.instantiate(node, restarts_done=restarts_done,
                                                  next_remedy=pending[2] if pending is not None else None))
         else:

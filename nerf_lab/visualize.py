@@ -49,8 +49,3 @@ def save_figure(fig, path: str | Path) -> None:
     """Save a matplotlib figure (format from the suffix), atomically."""
     path = Path(path)
     write_atomically(path, lambda p: fig.savefig(p, format=path.suffix.lstrip(".") or "png"))
-
-
-def write_text_atomically(path: str | Path, text: str) -> None:
-    """Write a text file (a report's markdown or CSV) through a temporary file and a rename."""
-    write_atomically(Path(path), lambda p: p.write_text(text))

@@ -19,10 +19,8 @@ class EmptyAtFirstField(NeRFField):
     """A NeRFField whose density is zero for its first ``empty_calls`` training forward passes (a run that
     collapses and then comes back)."""
 
-    empty_calls = 12
+    empty_calls, training_calls = 12, 0
 
     def _density(self, h: Tensor) -> Tensor:
-        if self.training:
-            self.training_calls = getattr(self, "training_calls", 0) + 1
-        scale = 0.0 if getattr(self, "training_calls", 0) <= self.empty_calls else 1.0
-        return super()._density(h) * scale
+        self.training_calls += int(self.training)
+        return super()._density(h) * (0.0 if self.training_calls <= self.empty_calls else 1.0)

@@ -244,7 +244,7 @@ THIN_100_600 = [*(o for o in THIN_150 if not o.startswith(("data.resolution=", "
 def test_ssim_with_four_patches_collapses_after_the_start_up_and_the_default_patches_train(tmp_path, scene_cache):
     """SSIM's cause, at test scale: with four 16x16 patches per batch, many batches of a mostly empty scene hold
     only background, whose SSIM a white render maximises; once the start-up's central crop ends, the field
-    empties (seed 1: at step 175, and it stays empty). The default, sixteen 8x8 patches of the same 1024 rays,
+    empties (seed 1, measured in bf16-mixed: at step 175, and it stayed empty). The default, sixteen 8x8 patches of the same 1024 rays,
     puts the object in nearly every batch and trains."""
     common = [*THIN_100_600, "loss=ssim", f"paths.cache_dir={scene_cache}"]
     four, _ = train(compose_train([*common, "data.patch_size=16", "data.n_patches=4", "loss.window=11"],
@@ -255,7 +255,7 @@ def test_ssim_with_four_patches_collapses_after_the_start_up_and_the_default_pat
     assert four["collapse_guard"]["last_check"]["fg_background_share"] > 0.9
     assert sixteen["collapse_guard"]["collapse_detected"] is False
     assert sixteen["collapse_guard"]["last_check"]["fg_background_share"] < 0.5
-    # the four-patch run's final weights render the empty scene (15.75 dB measured, the white image)
+    # the four-patch run's final weights render the empty scene (15.75 dB measured in bf16-mixed: the white image)
     assert sixteen["quality"]["test"]["psnr"] > four["quality"]["test"]["psnr"] + 10.0
 
 

@@ -546,7 +546,7 @@ class NeRFDataModule(pl.LightningDataModule):
         n, height, width, _ = images.shape
         precrop = central_ray_indices(n, height, width, self.precrop_frac) if self.precrop_steps else None
         trainer = getattr(self, "trainer", None)
-        rank, world_size = rank_and_world(getattr(self, "trainer", None))
+        rank, world_size = rank_and_world(trainer)
         self.check_world_size(world_size)
         sampler = RayBatchSampler(len(dataset), self.batch_size, precrop, self.precrop_steps,
                                   step_source=(lambda: batches_trained(trainer)) if trainer is not None else None,

@@ -72,7 +72,7 @@ def commands_of(runs: list[Run]) -> list[str]:
 def write_report(paths: list[Path], out: Path) -> Path:
     """The whole report of the runs under ``paths`` into ``out``. Returns the index's path."""
     from nerf_lab.report import plots
-    from nerf_lab.visualize import write_text_atomically
+    from nerf_lab.files import write_text_atomically
 
     runs = collect_runs(paths)
     out.mkdir(parents=True, exist_ok=True)
