@@ -153,7 +153,7 @@ def _autocast(device: str, precision: str):
 def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: str = "cpu", fused: bool = True):
     from nerf_lab.losses import MSELoss
     from nerf_lab.optim import adam
-    from nerf_lab.rendering import RaySamplingConfig, render_rays
+    from nerf_lab.volume_rendering import RaySamplingConfig, render_rays
 
     torch.manual_seed(0)
     coarse, fine = _fields(case, device, fused)
@@ -245,7 +245,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     Memory is peak RSS on the CPU and peak allocated CUDA memory on a GPU, for training and rendering apart.
     """
     from nerf_lab.allocator import keep_freed_memory
-    from nerf_lab.rendering import render_image
+    from nerf_lab.volume_rendering import render_image
 
     if allocator:
         keep_freed_memory()

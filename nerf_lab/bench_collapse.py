@@ -29,7 +29,7 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from nerf_lab.runs import read_metrics
+from nerf_lab.record import read_record
 
 PRESETS: dict[str, list[str]] = {
     "fast": ["model=fast"],
@@ -51,7 +51,7 @@ def scene_overrides(scene: str, real_resolution: int) -> tuple[str, list[str]]:
 def run_job(name: str, overrides: list[str], out: Path, threads: int, steps: int) -> dict:
     run_dir = out / name
     metrics_path = run_dir / "metrics.json"
-    previous = read_metrics(run_dir) if metrics_path.is_file() else None
+    previous = read_record(run_dir) if metrics_path.is_file() else None
     if previous is not None and previous.get("status") != "ok":  # an interrupted or failed attempt: set aside
         attempt = 1
         while (aside := out / f"{name}.{previous.get('status')}-{attempt}").exists():
@@ -67,7 +67,7 @@ def run_job(name: str, overrides: list[str], out: Path, threads: int, steps: int
         print(f"{name}: exit {code} after {time.perf_counter() - t0:.0f} s", flush=True)
         if not metrics_path.is_file():
             return {"name": name, "status": f"failed (exit {code}, see {run_dir / 'stdout.log'})"}
-    metrics = read_metrics(run_dir)
+    metrics = read_record(run_dir)
     guard, cost = metrics.get("collapse_guard", {}), metrics.get("cost", {})
     test = (metrics.get("quality") or {}).get("test") or {}  # none for a run that failed or was stopped
     return {"name": name, "status": metrics.get("status"), "max_steps": steps, "psnr": test.get("psnr"),

@@ -19,6 +19,7 @@ from nerf_lab.files import write_json
 from nerf_lab.lightning_private import dump_checkpoint
 from nerf_lab.losses import HuberLoss, SSIMLoss
 from nerf_lab.metrics import psnr
+from nerf_lab.record import interrupted_record
 
 log = logging.getLogger(__name__)
 
@@ -436,7 +437,6 @@ class InterruptCheckpoint(pl.Callback):
         out = Path(trainer.default_root_dir)
         resume = f"python train.py ckpt_path={self.saved}"
 
-        write_json(out / "metrics.json", {"status": "interrupted", "signal": which, "step": trainer.global_step,
-                                          "checkpoint": str(self.saved), "resume": resume})
+        write_json(out / "metrics.json", interrupted_record(which, trainer.global_step, str(self.saved), resume))
         print(f"interrupted by {which} at step {trainer.global_step}: saved {self.saved}; resume with: {resume}",
               file=sys.stderr, flush=True)

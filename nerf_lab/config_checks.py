@@ -206,7 +206,15 @@ def check_values(cfg: DictConfig) -> None:
         if not math.isfinite(value):
             problems.add(key, value, "a finite number")
 
-    # sampling and the fields
+    _check_model(problems)
+    _check_data(problems)
+    _check_duration(problems)
+    problems.raise_any()
+
+
+def _check_model(problems: _Problems) -> None:
+    """Sampling, the fields, the scene box and occupancy grid, the render chunk, the lr and the losses."""
+    cfg = problems.cfg
     problems.check("system.n_coarse", _whole_at_least(1))
     has_fine = OmegaConf.select(cfg, "system.fine_field") is not None
     problems.check("system.n_fine", _whole_at_least(1 if has_fine else 0),
@@ -230,7 +238,10 @@ def check_values(cfg: DictConfig) -> None:
     for loss in ("system.loss", "system.startup_loss"):
         _check_loss(problems, loss)
 
-    # the data
+
+def _check_data(problems: _Problems) -> None:
+    """The batch, working size, background, patches, scene name and near/far."""
+    cfg = problems.cfg
     problems.check("data.batch_size", _whole_at_least(1))
     problems.check("data.resolution", lambda v: None if v is None or (_is_whole(v) and v >= 1)
                    else "null (the data's own size) or a whole number of pixels >= 1")
@@ -257,7 +268,10 @@ def check_values(cfg: DictConfig) -> None:
         problems.add("system.near", near, f"less than {source_key(cfg, 'system.far')}={_shown(far)}",
                      "rays are sampled between near and far")
 
-    # how long it trains
+
+def _check_duration(problems: _Problems) -> None:
+    """How long it trains: trainer.max_steps and the schedule's total steps."""
+    cfg = problems.cfg
     max_steps = OmegaConf.select(cfg, "trainer.max_steps", default=_MISSING)
     if max_steps is not _MISSING and not (_is_whole(max_steps) and max_steps >= 1):
         other_limit = any(OmegaConf.select(cfg, f"trainer.{k}", default=None) is not None for k in ("max_epochs", "max_time"))
@@ -268,7 +282,6 @@ def check_values(cfg: DictConfig) -> None:
         problems.check("scheduler.total_steps", _whole_at_least(1),
                        "the lr schedule decays over trainer.max_steps steps; use scheduler=constant or "
                        "scheduler=step for a run without a step limit")
-    problems.raise_any()
 
 
 def check_output_dir(path: str | Path) -> Path:
@@ -318,7 +331,7 @@ def check_resume_checkpoint(cfg: DictConfig) -> None:
     key and shape), checked here so that a bad one is one line before Lightning reads it."""
     import hydra
 
-    from nerf_lab.runs import read_checkpoint, state_mismatch
+    from nerf_lab.saved_runs import read_checkpoint, state_mismatch
 
     ckpt = Path(str(cfg.ckpt_path))
     checkpoint = read_checkpoint(ckpt)

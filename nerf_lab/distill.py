@@ -1,7 +1,7 @@
 """Distillation: a student learns from a saved teacher run (``distill=teacher distill.teacher=RUN``).
 
 The teacher is the run's own NeRFSystem, rebuilt from its recipe and loaded strictly
-(:func:`nerf_lab.runs.load_system`), frozen and held outside the student's modules: it is in no optimiser,
+(:func:`nerf_lab.saved_runs.load_system`), frozen and held outside the student's modules: it is in no optimiser,
 in no checkpoint, and the student's ``.train()`` never reaches it. It renders its targets once — rgb, depth
 and opacity at every training ray, and at ``novel_views`` views no training camera saw — and they are
 cached on disk, keyed by everything that decides them, so a second student of the same teacher renders
@@ -27,7 +27,7 @@ from torch import Tensor
 from nerf_lab.cameras import spherical_pose
 from nerf_lab.errors import UserInputError
 from nerf_lab.files import write_atomically
-from nerf_lab.rendering import render_image
+from nerf_lab.volume_rendering import render_image
 
 log = logging.getLogger(__name__)
 
@@ -81,7 +81,7 @@ class Teacher:
     ``path``: a run dir or a ``.ckpt`` inside one. ``rays_rendered`` counts every ray it renders."""
 
     def __init__(self, path: str | Path) -> None:
-        from nerf_lab.runs import file_digest, load_system
+        from nerf_lab.saved_runs import file_digest, load_system
 
         self.system, self.cfg, self.checkpoint = load_system(path)
         self.run_dir = Path(self.cfg.paths.output_dir)
@@ -116,7 +116,7 @@ class Teacher:
                skip_empty_below: float = 0.0) -> dict[str, Tensor]:
         """Deterministic renders of rays (..., 3) → ``rgb`` (..., 3), ``depth`` (...), ``opacity`` (...).
         ``skip_empty_below`` > 0: rays whose coarse opacity is at most that skip the fine pass
-        (:func:`nerf_lab.rendering.render_image`); 0 renders every ray exactly as the teacher's own test pass."""
+        (:func:`nerf_lab.volume_rendering.render_image`); 0 renders every ray exactly as the teacher's own test pass."""
         self.system.eval()
         out = render_image(self.system.coarse_field, self.system.fine_field, origins, directions,
                            self.system.sampling, self.system.background, chunk=chunk,

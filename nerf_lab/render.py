@@ -25,10 +25,10 @@ import torch
 from torch import Tensor
 
 from nerf_lab.cameras import focal_from_fov, rays_from_pose
-from nerf_lab.cli import exit_on_user_error
+from nerf_lab.user_errors import exit_on_user_error
 from nerf_lab.data.blender import read_transforms
 from nerf_lab.errors import UserInputError
-from nerf_lab.runs import load_system, precision_context
+from nerf_lab.saved_runs import load_system, precision_context
 
 
 def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int | None = None,
@@ -173,16 +173,16 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _training_width(run_dir: str | Path) -> int | None:
-    """The run's test width from its metrics.json; None where it has none (an interrupted or failed run)."""
-    metrics = Path(run_dir) / "metrics.json"
-    try:
-        size = json.loads(metrics.read_text()).get("image_size") if metrics.is_file() else None
-    except (OSError, ValueError, AttributeError):  # unreadable, not JSON, not an object
-        return None
-    if isinstance(size, list) and len(size) == 2 and isinstance(size[1], int) and size[1] >= 1:
-        return size[1]
-    return None
+    """The run's test width from its metrics.json; None where it has none (an interrupted or failed run, or
+    a record that is not one: rendering does not need it)."""
+    from nerf_lab.errors import UserInputError
+    from nerf_lab.record import read_record
 
+    try:
+        record = read_record(run_dir)
+    except UserInputError:
+        return None
+    return record["image_size"][1] if record is not None and record["status"] == "ok" else None
 
 if __name__ == "__main__":
     sys.exit(main())

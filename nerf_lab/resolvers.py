@@ -12,9 +12,9 @@ from nerf_lab.errors import UserInputError
 def train_wall_s(run_dir: str) -> float:
     """``${nerf_lab.train_wall_s:DIR}``: ``cost.train_wall_s`` of a finished run, for a run that trains
     for as long as another took."""
-    from nerf_lab.runs import read_metrics
+    from nerf_lab.record import read_record
 
-    result = read_metrics(run_dir)
+    result = read_record(run_dir)
     if result is None:
         raise UserInputError(f"{run_dir}: no metrics.json (has that run finished?)")
     if result.get("status") != "ok":

@@ -14,16 +14,20 @@ import hydra
 import lightning.pytorch as pl
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from nerf_lab.callbacks import CollapseGuard
+from nerf_lab.callbacks import CollapseGuard, CostMeter
 from nerf_lab.files import write_json
 from nerf_lab.lightning_private import ddp_child_commands
 from nerf_lab.distill import Distillation
+from nerf_lab.record import failed_record, ok_record, stopped_record
 
 log = logging.getLogger(__name__)
 
-CONFIG_GROUPS = ("data", "preprocess", "model", "loss", "scheduler", "trainer", "callbacks", "distill", "logger",
-                 "paths", "hydra", "experiment", "debug", "scale", "seeds", "distill_grid", "contrast_case",
-                 "abc_setting", "budget_setting", "frontier_setting")
+def config_groups() -> set[str]:
+    """The config groups a command line can choose from (``model``, ``system``, ``hydra/launcher``, ...): the
+    dirs of yaml files under conf/, read from it."""
+    from nerf_lab.data.scenes import CONF_DIR
+
+    return {p.relative_to(CONF_DIR).as_posix() for p in CONF_DIR.rglob("*") if p.is_dir() and any(p.glob("*.yaml"))}
 
 
 def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
@@ -39,7 +43,8 @@ def resume_config(cfg: DictConfig, overrides: list[str]) -> DictConfig:
     recipe = ckpt.resolve().parent.parent / ".hydra" / "config.yaml"
     if not recipe.is_file():
         raise UserInputError(f"ckpt_path: {ckpt} is not inside a run dir (no {recipe})")
-    groups = [o for o in overrides if "." not in o.split("=", 1)[0].lstrip("+~") and o.split("=", 1)[0].lstrip("+~") in CONFIG_GROUPS]
+    known = config_groups()
+    groups = [o for o in overrides if "." not in o.split("=", 1)[0].lstrip("+~") and o.split("=", 1)[0].lstrip("+~") in known]
     if groups:
         raise UserInputError(f"ckpt_path: a resumed run keeps its config; group overrides {groups} are not allowed")
     previous = OmegaConf.load(recipe)
@@ -210,31 +215,10 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
     if system.stop_reason is not None:  # non-finite steps in a row: no test of weights that stopped learning
         raise stopped_run(system, trainer, callbacks, cfg)
     trainer.test(system, datamodule=datamodule, verbose=False)
-    cost = next((c for c in callbacks if hasattr(c, "summary") and hasattr(c, "fit_seconds")), None)
-    cost_summary = cost.summary(system) if cost else {}
-    cost_summary["restarts_wall_s"] = round(sum(a["train_wall_s"] for a in restarts), 3)
-    distillation = next((c for c in callbacks if isinstance(c, Distillation)), None)
-    if distillation is not None:
-        summary = distillation.summary()
-        cost_summary.update({k: summary[k] for k in ("teacher_render_s", "teacher_rays_rendered", "cache_hit")})
-    metrics = collect_metrics(system, datamodule, cfg, cost_summary)
-    metrics["data_fingerprint"] = datamodule.fingerprint
-    if preprocess is not None:
-        metrics["preprocess"] = {**preprocess.summary(), "background": list(cfg.system.background or []),
-                                 "clipped_fraction": {k: v for k, v in datamodule.clipped_fractions.items()
-                                                      if k != "test_pixels"},
-                                 "test_pixels_inexact_inverse": datamodule.clipped_fractions.get("test_pixels")}
-    if distillation is not None:
-        metrics["distill"] = summary
-    guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
-    final = guard.summary() if guard else {"collapse_detected": False, "enabled": False}
-    # collapse_detected: in any attempt; final_collapsed: the tested weights render the probe rays as background
-    # (measured at the end of training; without that measure, whether the tested attempt collapsed)
-    final_empty = final.get("final_looks_empty")
-    metrics["collapse_guard"] = {**final, "collapse_detected": final["collapse_detected"] or bool(restarts),
-                                 "final_collapsed": final["collapse_detected"] if final_empty is None else final_empty,
-                                 "restarts": len(restarts), "attempts": restarts, "seed": cfg.seed,
-                                 "remedies": [a["change"] for a in restarts]}
+    metrics = ok_record(system, datamodule, OmegaConf.to_container(cfg, resolve=True),
+                        cost=find_callback(callbacks, CostMeter), guard=find_callback(callbacks, CollapseGuard),
+                        distillation=find_callback(callbacks, Distillation), preprocess=preprocess,
+                        attempts=restarts, seed=cfg.seed)
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
     return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
@@ -252,17 +236,21 @@ def stopped_run(system, trainer, callbacks, cfg: DictConfig) -> "RunStopped":
         import torch
 
         kept_step = int(torch.load(kept, map_location="cpu", weights_only=False)["global_step"])
-    cost = next((c for c in callbacks if hasattr(c, "summary") and hasattr(c, "fit_seconds")), None)
+    cost = find_callback(callbacks, CostMeter)
     message = f"run stopped: {system.stop_reason}"
     if kept is not None and kept_step is not None:
         message += f"; last good checkpoint {kept} (step {kept_step})"
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json",
-                   {"status": "stopped", "error": message, "step": trainer.global_step,
-                    "checkpoint": str(kept) if kept_step is not None else None, "checkpoint_step": kept_step,
-                    "cost": cost.summary(system) if cost else {},
-                    "config": OmegaConf.to_container(cfg, resolve=True)})
+                   stopped_record(message, trainer.global_step, str(kept) if kept_step is not None else None,
+                                  kept_step, cost.summary(system) if cost else {},
+                                  OmegaConf.to_container(cfg, resolve=True)))
     return RunStopped(message)
+
+
+def find_callback(callbacks: list[pl.Callback], kind: type):
+    """The first of ``callbacks`` that is a ``kind``, or None."""
+    return next((c for c in callbacks if isinstance(c, kind)), None)
 
 
 def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "DistributedJob | None" = None):
@@ -291,7 +279,7 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
             callbacks.append(distillation)
         loggers = [hydra.utils.instantiate(c) for c in (cfg.get("logger") or {}).values() if c is not None]
         trainer: pl.Trainer = hydra.utils.instantiate(cfg.trainer, callbacks=callbacks, logger=loggers or False)
-        guard = next((c for c in callbacks if isinstance(c, CollapseGuard)), None)
+        guard = find_callback(callbacks, CollapseGuard)
         if trainer.world_size > 1:  # one line before any DDP process is started
             check_distributed(trainer.world_size, datamodule, distillation)
         if job is not None:
@@ -300,7 +288,7 @@ def fit_with_restarts(cfg: DictConfig, datamodule, recipe: Path, job: "Distribut
             trainer.fit(system, datamodule=datamodule, ckpt_path=ckpt_path)
         if guard is None or not guard.restart_requested:
             return system, trainer, callbacks, attempts
-        cost = next((c for c in callbacks if hasattr(c, "fit_seconds")), None)
+        cost = find_callback(callbacks, CostMeter)
         attempt_dir = out / "attempts" / str(len(attempts))
         attempt_dir.mkdir(parents=True, exist_ok=True)
         for name in ("checkpoints", "logs", "renders"):
@@ -466,29 +454,6 @@ def hydra_ddp_children():
     return ddp_child_commands(ddp_child_command)
 
 
-def collect_metrics(system, datamodule, cfg: DictConfig, cost: dict) -> dict[str, Any]:
-    """metrics.json: per-view test metrics, their means, the cost, and the resolved config."""
-    records = system.test_records
-    # means of the metrics; the view index and pixel counts (ints) are not averaged
-    keys = [k for k, v in (records[0] if records else {}).items() if not isinstance(v, int)]
-    means = {}
-    for key in keys:
-        values = [r[key] for r in records if r.get(key) is not None]
-        means[key] = sum(values) / len(values) if values else None
-    recent = list(getattr(system, "recent_train_mse", []) or [])
-    quality = {"test": means, "per_view": records, "test_views": len(records),
-               "train_mse": sum(recent) / len(recent) if recent else None}  # the last 50 steps' mean
-    quality["metric_sources"] = dict(getattr(system, "metric_notes", {}) or {})
-    startup = {"precrop_steps": getattr(datamodule, "precrop_steps", None),
-               "precrop_seconds": getattr(datamodule, "precrop_seconds", None),
-               "steps_trained": int(getattr(system, "startup_steps_trained", 0)),
-               "loss": type(system.startup_loss).__name__ if getattr(system, "startup_loss", None) is not None else None}
-    return {"status": "ok", "quality": quality, "cost": cost, "startup": startup,
-            "image_size": [datamodule.splits["test"].height, datamodule.splits["test"].width],
-            "depth_png_range": list(getattr(system, "depth_range", ()) or ()) or None,
-            "config": OmegaConf.to_container(cfg, resolve=True)}
-
-
 def run_or_record_failure(cfg: DictConfig, in_multirun: bool) -> dict[str, Any] | None:
     """``train`` for one job; in a multirun a failing job writes its error to metrics.json and the sweep
     goes on, while a single run lets the error reach the user."""
@@ -510,7 +475,6 @@ def run_or_record_failure(cfg: DictConfig, in_multirun: bool) -> dict[str, Any] 
             return None
         out = Path(cfg.paths.output_dir)
         log.error("job failed: %s", err)
-        write_json(out / "metrics.json", {"status": "failed", "error": f"{type(err).__name__}: {err}",
-                                           "traceback": traceback.format_exc(),
-                                           "config": OmegaConf.to_container(cfg, resolve=False)})
+        write_json(out / "metrics.json", failed_record(err, traceback.format_exc(),
+                                                       OmegaConf.to_container(cfg, resolve=False)))
         return None

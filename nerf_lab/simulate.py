@@ -112,7 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(__doc__.strip())
         print("\nlibrary scenes:", ", ".join(library_scenes()))
         return 0
-    from nerf_lab.cli import check_group_choices
+    from nerf_lab.user_errors import check_group_choices
     from nerf_lab.errors import UserInputError, note_reported
 
     try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
 import lightning.pytorch as pl
@@ -15,7 +16,7 @@ from torch import Tensor, nn
 from nerf_lab import metrics
 from nerf_lab.device import rank_and_world, render_chunk_for
 from nerf_lab.lightning_private import attached_trainer
-from nerf_lab.rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
+from nerf_lab.volume_rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
 # old run recipes name the schedule nerf_lab.system.exponential_decay: it is still found here
 from nerf_lab.schedules import exponential_decay, max_time_seconds, warmup_factor  # noqa: F401
 from nerf_lab.seeding import OCCUPANCY_CELLS, STEP_JITTER, derived_seed, run_seed
@@ -33,6 +34,19 @@ def last_delta(last_interval: str) -> float | None:
     from nerf_lab.errors import UserInputError
 
     raise UserInputError(f"model.last_interval must be 'infinite' or 'far', got {last_interval!r}")
+
+
+@dataclass
+class StepTally:
+    """What a training step's micro-batches add up to: each loss term (weighted by the micro-batch's share
+    of the rays), the fine pass's squared error against the ground truth and how many values it covers, the
+    field evaluations, and why the step cannot be taken (None: it can)."""
+
+    logged: dict[str, Tensor]
+    fine_sse: Tensor
+    gt_values: int = 0
+    samples: int = 0
+    non_finite: str | None = None
 
 
 class NeRFSystem(pl.LightningModule):
@@ -127,7 +141,7 @@ class NeRFSystem(pl.LightningModule):
         if occupancy and occupancy_grid is None:
             from nerf_lab.errors import UserInputError
 
-            raise UserInputError("model.occupancy=true needs system.occupancy_grid (conf/train.yaml)")
+            raise UserInputError("model.occupancy=true needs system.occupancy_grid (conf/system/default.yaml)")
         # (in a contracted scene the grid spans [-2, 2]^3 and the samples its side)
         step_extent = 4.0 if contract else float(far) - float(near)
         self.occupancy = (occupancy_grid(step_size=step_extent / max(1, int(n_coarse))) if occupancy else None)
@@ -176,66 +190,16 @@ class NeRFSystem(pl.LightningModule):
         return per_patch * max(1, self.micro_batch // per_patch)
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
-        # this step's stratified jitter is a function of (seed, step): a resumed run draws the same
+        """One optimiser step over ``batch``: its micro-batches' forward and backward (:meth:`accumulate`),
+        skipped where the loss or the gradient is not finite (:meth:`skip_step`), then the step and its logs."""
         step = self.global_step + self.skipped_steps
+        # this step's stratified jitter is a function of (seed, step): a resumed run draws the same
         torch.manual_seed(derived_seed(run_seed(), STEP_JITTER, step))
         optimizer = self.optimizers()
         optimizer.zero_grad(set_to_none=True)
         self.update_occupancy(step)
-        n_rays = batch["origins"].shape[0]
-        step_rows = self._micro_batch_rows(batch)
-        rank, world_size = rank_and_world(attached_trainer(self))
-        distributed = world_size > 1
-        if distributed:
-            self._draw_jitter_before_share(step, rank, n_rays, step_rows)
-        starts = list(range(0, n_rays, step_rows))
-        loss = self.loss_for(batch)
-        logged: dict[str, Tensor] = {}
-        fine_sse, gt_values = torch.zeros((), device=self.device), 0
-        step_samples = 0
-        non_finite = None
-        last_pass = None  # under DDP: the last micro-batch, whose backward (the gradient all-reduce) waits for every rank
-        for k, start in enumerate(starts):
-            rows = slice(start, min(start + step_rows, n_rays))
-            share = (rows.stop - rows.start) / n_rays
-            out = render_rays(self.coarse_field, self.fine_field, batch["origins"][rows], batch["directions"][rows],
-                              self.sampling, self.background, perturb=True, coarse_rgb=True, occupancy=self.occupancy)
-            step_samples += int(out["samples"])
-            if self.distill_objective is not None:
-                terms = self.distill_objective.terms(
-                    loss, out, batch, rows, self.loss_weights, self.sampling.far - self.sampling.near,
-                    lambda o, t, p: self.loss_terms(o, t, p, loss))
-            else:
-                terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"), loss)
-            total = sum(terms.values())
-            if not bool(torch.isfinite(total)):
-                non_finite = "loss " + ", ".join(f"{k}={float(v.detach()):.4g}" for k, v in terms.items())
-                break
-            if distributed and k == len(starts) - 1:
-                last_pass = (rows, share, out, terms, total)
-                break
-            with self._local_gradients(distributed):  # DDP all-reduces once, in the last micro-batch's backward
-                self.manual_backward(total * share)
-            fine_sse, gt_values = self._count_pass(batch, rows, share, out, terms, logged, fine_sse, gt_values)
-        if distributed:
-            # every rank skips, or none does: a rank that skipped the gradient all-reduce (the last backward)
-            # would leave the others waiting in it, and their weights would part from its own
-            if non_finite is None and last_pass is not None:
-                rows, share, out, last_terms, _ = last_pass
-                fine_sse, gt_values = self._count_pass(batch, rows, share, out, last_terms, logged, fine_sse, gt_values)
-            ok, fine_sse, gt_values, logged = self._reduce_step(non_finite is None, fine_sse, gt_values, logged, list(terms))
-            if not ok:
-                non_finite = non_finite or "loss on another DDP process"
-            elif last_pass is not None:
-                _, share, _, _, total = last_pass
-                self.manual_backward(total * share)
-        scaler = getattr(self.trainer.precision_plugin, "scaler", None)  # 16-mixed: fp16 gradients are scaled
-        if non_finite is None and scaler is None:  # (the scaler skips a non-finite step itself and lowers its scale)
-            # under DDP the gradients are the all-reduced ones, the same on every rank: so is this decision
-            grads = [p.grad for p in self.parameters() if p.grad is not None]
-            norm = torch.nn.utils.get_total_norm(grads) if grads else torch.zeros(())
-            if not bool(torch.isfinite(norm)):
-                non_finite = f"gradient norm {float(norm):.4g}"
+        tally = self.accumulate(batch, step)
+        non_finite = tally.non_finite or self.non_finite_gradient()
         if non_finite is not None:
             self.skip_step(optimizer, non_finite)
             return
@@ -245,18 +209,98 @@ class NeRFSystem(pl.LightningModule):
         scheduler = self.lr_schedulers()
         if scheduler is not None and self.scheduler_interval == "step":
             scheduler.step()
-        for name, value in logged.items():
+        self.log_step(tally, batch["origins"].shape[0])
+
+    def accumulate(self, batch: Mapping[str, Tensor], step: int) -> StepTally:
+        """Forward and backward over ``batch`` in micro-batches of ``micro_batch`` rays (whole patches), each
+        backward scaled by its share of the rays, so that the gradient is the whole batch's; stops at the first
+        micro-batch whose loss is not finite. Under DDP the last micro-batch's backward (the one that
+        all-reduces the gradients) waits until every rank knows that every loss is finite
+        (:meth:`_finish_distributed`)."""
+        n_rays = batch["origins"].shape[0]
+        step_rows = self._micro_batch_rows(batch)
+        rank, world_size = rank_and_world(attached_trainer(self))
+        distributed = world_size > 1
+        if distributed:
+            self._draw_jitter_before_share(step, rank, n_rays, step_rows)
+        starts = list(range(0, n_rays, step_rows))
+        loss = self.loss_for(batch)
+        tally = StepTally(logged={}, fine_sse=torch.zeros((), device=self.device))
+        terms: dict[str, Tensor] = {}
+        last_pass = None  # under DDP: the last micro-batch, whose backward (the gradient all-reduce) waits for every rank
+        for k, start in enumerate(starts):
+            rows = slice(start, min(start + step_rows, n_rays))
+            share = (rows.stop - rows.start) / n_rays
+            out, terms = self._micro_batch_terms(batch, rows, loss)
+            tally.samples += int(out["samples"])
+            total = sum(terms.values())
+            if not bool(torch.isfinite(total)):
+                tally.non_finite = "loss " + ", ".join(f"{name}={float(v.detach()):.4g}" for name, v in terms.items())
+                break
+            if distributed and k == len(starts) - 1:
+                last_pass = (rows, share, out, terms, total)
+                break
+            with self._local_gradients(distributed):  # DDP all-reduces once, in the last micro-batch's backward
+                self.manual_backward(total * share)
+            self._count_pass(batch, rows, share, out, terms, tally)
+        if distributed:
+            self._finish_distributed(batch, tally, last_pass, list(terms))
+        return tally
+
+    def _micro_batch_terms(self, batch: Mapping[str, Tensor], rows: slice,
+                           loss: nn.Module) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+        """Render ``batch``'s ``rows`` (jittered samples, the coarse colour kept) and their loss terms: the
+        distillation objective's where there is one, else ``loss``'s on both passes."""
+        out = render_rays(self.coarse_field, self.fine_field, batch["origins"][rows], batch["directions"][rows],
+                          self.sampling, self.background, perturb=True, coarse_rgb=True, occupancy=self.occupancy)
+        if self.distill_objective is not None:
+            terms = self.distill_objective.terms(
+                loss, out, batch, rows, self.loss_weights, self.sampling.far - self.sampling.near,
+                lambda o, t, p: self.loss_terms(o, t, p, loss))
+        else:
+            terms = self.loss_terms(out, batch["rgb"][rows], batch.get("patch_size"), loss)
+        return out, terms
+
+    def _finish_distributed(self, batch: Mapping[str, Tensor], tally: StepTally, last_pass, names: list[str]) -> None:
+        """Under DDP every rank skips the step, or none does: a rank that skipped the gradient all-reduce (the
+        last backward) would leave the others waiting in it, and their weights would part from its own. The
+        last micro-batch is counted, the step's numbers all-reduced, and its backward run where all are finite."""
+        if tally.non_finite is None and last_pass is not None:
+            rows, share, out, last_terms, _ = last_pass
+            self._count_pass(batch, rows, share, out, last_terms, tally)
+        ok, tally.fine_sse, tally.gt_values, tally.logged = self._reduce_step(
+            tally.non_finite is None, tally.fine_sse, tally.gt_values, tally.logged, names)
+        if not ok:
+            tally.non_finite = tally.non_finite or "loss on another DDP process"
+        elif last_pass is not None:
+            _, share, _, _, total = last_pass
+            self.manual_backward(total * share)
+
+    def non_finite_gradient(self) -> str | None:
+        """Why the accumulated gradient cannot be applied (its norm is not finite), or None. Under 16-mixed the
+        grad scaler skips a non-finite step itself (and lowers its scale); under DDP the gradients are the
+        all-reduced ones, the same on every rank: so is this decision."""
+        if getattr(self.trainer.precision_plugin, "scaler", None) is not None:
+            return None
+        grads = [p.grad for p in self.parameters() if p.grad is not None]
+        norm = torch.nn.utils.get_total_norm(grads) if grads else torch.zeros(())
+        return None if bool(torch.isfinite(norm)) else f"gradient norm {float(norm):.4g}"
+
+    def log_step(self, tally: StepTally, n_rays: int) -> None:
+        """Log a step taken: its loss terms, the steps skipped so far, field evaluations per ray, the grid's
+        occupied fraction, and the fine pass's training PSNR (kept for metrics.json's ``train_mse``)."""
+        for name, value in tally.logged.items():
             self.log(f"train/loss/{name}", value)
-        self.log("train/loss", sum(logged.values()), prog_bar=True)
+        self.log("train/loss", sum(tally.logged.values()), prog_bar=True)
         self.log("train/skipped_steps", float(self.skipped_steps))
-        self.train_samples += step_samples
+        self.train_samples += tally.samples
         self.train_sample_rays += n_rays
-        self.log("train/samples_per_ray", step_samples / max(1, n_rays))
+        self.log("train/samples_per_ray", tally.samples / max(1, n_rays))
         if self.occupancy is not None:
             self.log("train/occupied_fraction", self.occupancy.occupied_fraction())
-        if gt_values:
-            self.recent_train_mse = [*self.recent_train_mse[-49:], float(fine_sse) / gt_values]
-            self.log("train/psnr", metrics.psnr_from_mse(fine_sse / gt_values), prog_bar=True)
+        if tally.gt_values:
+            self.recent_train_mse = [*self.recent_train_mse[-49:], float(tally.fine_sse) / tally.gt_values]
+            self.log("train/psnr", metrics.psnr_from_mse(tally.fine_sse / tally.gt_values), prog_bar=True)
 
     def update_occupancy(self, step: int) -> None:
         """Re-measure the occupancy grid from the density of the field that renders (the fine one where there
@@ -267,6 +311,27 @@ class NeRFSystem(pl.LightningModule):
         generator = torch.Generator().manual_seed(derived_seed(run_seed(), OCCUPANCY_CELLS, step))
         self.occupancy.update(step, field.density, generator)
 
+    def test_summary(self) -> dict:
+        """The test pass, for metrics.json (``nerf_lab.record.Quality``): each metric's mean over the tested
+        views (a view's index is not averaged), each view's record, and the mean fine-pass training MSE of the
+        last 50 steps."""
+        records = self.test_records
+        keys = [k for k, v in (records[0] if records else {}).items() if not isinstance(v, int)]
+        means = {}
+        for key in keys:
+            values = [r[key] for r in records if r.get(key) is not None]
+            means[key] = sum(values) / len(values) if values else None
+        recent = list(self.recent_train_mse)
+        return {"test": means, "per_view": records, "test_views": len(records),
+                "train_mse": sum(recent) / len(recent) if recent else None,
+                "metric_sources": dict(self.metric_notes)}
+
+    def startup_summary(self) -> dict[str, int | str | None]:
+        """The start-up's steps trained and its loss, for metrics.json."""
+        loss = self.startup_loss
+        return {"steps_trained": int(self.startup_steps_trained),
+                "loss": type(loss).__name__ if loss is not None else None}
+
     def samples_per_ray(self) -> dict[str, float | None]:
         """Field evaluations per ray (both passes) in training and in the test renders, for metrics.json."""
         render = self.render_samples_per_ray
@@ -274,13 +339,14 @@ class NeRFSystem(pl.LightningModule):
                 "render": round(sum(render) / len(render), 2) if render else None}
 
     @staticmethod
-    def _count_pass(batch, rows: slice, share: float, out, terms, logged: dict, fine_sse: Tensor, gt_values: int):
-        """Add one micro-batch's loss terms to ``logged`` and its fine-pass squared error to the step's."""
+    def _count_pass(batch, rows: slice, share: float, out, terms, tally: StepTally) -> None:
+        """Add one micro-batch's loss terms (weighted by its share of the rays) and its fine-pass squared error
+        against the ground truth to ``tally``."""
         for name, value in terms.items():
-            logged[name] = logged.get(name, 0.0) + value.detach() * share
+            tally.logged[name] = tally.logged.get(name, 0.0) + value.detach() * share
         gt = batch["rgb"][rows]  # rows past n_gt (a distillation's novel rays) have no ground truth
-        fine_sse = fine_sse + torch.sum((out["rgb"][: gt.shape[0]].detach().float() - gt) ** 2)
-        return fine_sse, gt_values + gt.numel()
+        tally.fine_sse = tally.fine_sse + torch.sum((out["rgb"][: gt.shape[0]].detach().float() - gt) ** 2)
+        tally.gt_values += gt.numel()
 
     # ---------------------------------------------------------------- DDP
     def _reduce_step(self, ok: bool, fine_sse: Tensor, gt_values: int, logged: dict[str, Tensor], names: list[str]):
@@ -310,7 +376,7 @@ class NeRFSystem(pl.LightningModule):
         One process draws the jitter of a step's micro-batches one after another from the step's seed;
         rank ``r`` holds rows ``r * n_rays`` on of the global batch. When its share is whole micro-batches
         it draws (and drops) the jitter of the rows before it, micro-batch by micro-batch with the shapes
-        :func:`nerf_lab.rendering.render_rays` draws (coarse ``(rows, n_coarse)``, then fine ``(rows,
+        :func:`nerf_lab.volume_rendering.render_rays` draws (coarse ``(rows, n_coarse)``, then fine ``(rows,
         n_fine)``): its rays then get the one-process jitter, and DDP trains the one-process update. A share
         that is not whole micro-batches cannot line up; its rank then draws from a seed of its own (rank 0
         keeps the step's), so that the ranks' jitter does not repeat."""

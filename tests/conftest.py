@@ -31,6 +31,55 @@ def python_ctrl_c_handler():
     signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
+@pytest.fixture(autouse=True)
+def records_fit_the_schema(request):
+    """Every metrics.json a test's runs leave in its tmp_path fits ``nerf_lab.record``'s schema, whatever the
+    status (ok, stopped, interrupted, failed): the schema is checked against every real run the suite makes.
+    A test that writes records by hand that are not meant to fit is marked ``records_by_hand``."""
+    tmp = request.getfixturevalue("tmp_path") if "tmp_path" in request.fixturenames else None
+    yield
+    if tmp is None or request.node.get_closest_marker("records_by_hand"):
+        return
+    import json
+
+    from nerf_lab.record import check_record
+
+    for path in sorted(tmp.rglob("metrics.json")):
+        try:
+            record = json.loads(path.read_text())
+        except ValueError:
+            pytest.fail(f"{path}: a run left a metrics.json that is not JSON")
+        problems = check_record(record)
+        assert not problems, f"{path.relative_to(tmp)} does not fit nerf_lab/record.py's schema: {problems[:5]}"
+
+
+def made_up_ok_record(seed: int = 0, psnr: float = 25.0) -> dict:
+    """A complete ``ok`` record with made-up values (every section the schema asks for), for tests that
+    stand in for a run."""
+    check = {"step": 10, "fg_opacity": 0.9, "fg_psnr": 20.0, "fg_background_share": 0.0}
+    return {
+        "status": "ok",
+        "quality": {"test": {"psnr": psnr, "ssim": 0.9, "lpips_alex": 0.1, "lpips_vgg": 0.2},
+                    "per_view": [{"view": 0, "psnr": psnr, "ssim": 0.9, "lpips_alex": 0.1, "lpips_vgg": 0.2}],
+                    "test_views": 1, "train_mse": 0.001,
+                    "metric_sources": {"lpips_alex": {"available": True, "weights": "made up"}}},
+        "cost": {"train_wall_s": 10.0, "train_step_s": 9.0, "steps": 10, "rays_trained": 2560, "rays_per_s": 284.4,
+                 "skipped_steps": 0, "peak_rss_mb": 500.0, "peak_rss_since": "run start", "peak_cuda_mb": None,
+                 "render_s_per_image": 0.1, "world_size": 1, "parameters": 1000,
+                 "samples_per_ray": {"train": 16.0, "render": 16.0},
+                 "machine": {"cpu": "a made-up CPU", "cores": 2, "threads": 2, "torch": "2.13.0", "device": "cpu"},
+                 "restarts_wall_s": 0.0},
+        "startup": {"precrop_steps": 0, "precrop_seconds": None, "steps_trained": 0, "loss": None},
+        "image_size": [64, 64], "depth_png_range": [2.0, 6.0],
+        "config": {"seed": seed, "data": {"scene": "default"}},
+        "data_fingerprint": {"poses": "0" * 16, "views": 100, "image_size": [64, 64], "pixels": "0" * 16,
+                             "scene_hash": None},
+        "collapse_guard": {"collapse_detected": False, "collapse_step": None, "checks": 1, "last_check": check,
+                           "final_check": check, "final_looks_empty": False, "final_collapsed": False,
+                           "restarts": 0, "attempts": [], "seed": seed, "remedies": []},
+    }
+
+
 @pytest.fixture(scope="session")
 def scene_cache(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("scene_cache")

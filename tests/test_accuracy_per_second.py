@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import torch
 from conftest import TINY, run_with_recipe
-from nerf_lab.runs import load_system
+from nerf_lab.saved_runs import load_system
 
 QUICK = [*TINY, "data.resolution=24", "system.lpips_nets=[]", "system.turntable_frames=0",
          "callbacks.collapse_guard=null", "data.test_views=1"]

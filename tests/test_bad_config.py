@@ -17,12 +17,12 @@ import torch
 from conftest import CONF_DIR, ROOT, TINY, compose_train
 from omegaconf import OmegaConf
 
-from nerf_lab.cli import exit_on_user_error
+from nerf_lab.user_errors import exit_on_user_error
 from nerf_lab.config_checks import check_config, check_data, check_output_dir, check_values, source_key
 from nerf_lab.errors import UserInputError
 from nerf_lab.files import write_json
 from nerf_lab.run import derive_settings, resume_config, train
-from nerf_lab.runs import load_system, resolve_checkpoint
+from nerf_lab.saved_runs import load_system, resolve_checkpoint
 
 
 def random_bytes(n: int, seed: int = 0) -> bytes:
@@ -89,7 +89,7 @@ def test_simulate_with_an_unknown_scene_is_one_line(tmp_path, scene_cache):
 
 
 def test_only_plain_group_choices_are_checked_before_hydra():
-    from nerf_lab.cli import check_group_choices
+    from nerf_lab.user_errors import check_group_choices
 
     passed = [["loss=huber", "experiment=quick", "contrast_case=gain0.3", "budget_setting=fast,hashgrid"],
               ["+loss=l1"], ["++loss=l1"], ["~loss"], ["~loss=l1"], ["hydra/launcher=nosuch"], ["loss@system.x=l1"],
@@ -507,6 +507,7 @@ def test_render_reports_a_bad_checkpoint_in_one_line(fake_run, tmp_path, capsys)
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.records_by_hand
 def test_render_without_a_known_image_size_is_one_line(fake_run, tmp_path, capsys):
     from nerf_lab.render import main
 
@@ -542,7 +543,7 @@ def test_python_m_render_with_random_bytes_is_one_line(fake_run, tmp_path, scene
 
 
 def test_nothing_loads_weights_leniently(fake_run):
-    # every state dict of a run goes through runs.load_state_strictly, or Lightning's strict resume
+    # every state dict of a run goes through saved_runs.load_state_strictly, or Lightning's strict resume
     lenient = sorted({str(p.relative_to(ROOT)) for p in (ROOT / "nerf_lab").rglob("*.py")
                       if "strict=False" in p.read_text()})
     # the one exception: LPIPS heads beside the (strictly loaded) features, whose missing and unexpected
@@ -633,6 +634,7 @@ def test_a_run_dir_another_process_writes_is_refused(tmp_path):
         os.close(probe)
 
 
+@pytest.mark.records_by_hand
 def test_a_disk_full_write_leaves_the_previous_file_intact(tmp_path, monkeypatch, capsys):
     path = tmp_path / "metrics.json"
     write_json(path, {"status": "ok", "psnr": 30.0})

@@ -25,7 +25,7 @@ from pathlib import Path
 import pytest
 import torch
 import yaml
-from conftest import TINY, compose_train
+from conftest import TINY, compose_train, made_up_ok_record
 
 # ---------------------------------------------------------------------------------------------- one tiny run
 
@@ -296,7 +296,7 @@ ROWS = [("PSNR (dB)", "quality.test.psnr", ".2f"), ("SSIM", "quality.test.ssim",
 GAPS = {("huber", 1): {"quality.test.lpips_alex": None},
         ("log_cosh", 0): {"quality.test.lpips_vgg": math.nan, "cost.render_s_per_image": None},
         ("log_cosh", 1): {"cost.render_s_per_image": None},
-        ("mse", 0): {"cost.samples_per_ray.train": "absent"}}
+        ("mse", 0): {"cost.parameters": "absent"}}  # a key the schema lets a record lack (written before it)
 
 
 def made_up_value(key: str, setting: int, seed: int) -> float:
@@ -321,13 +321,18 @@ def write_sweep(root: Path) -> dict[tuple[str, int], dict]:
     hydra = {"hydra": {"runtime": {"choices": {"experiment": "loss_zoo"}},
                        "sweeper": {"params": {"loss": ",".join(SETTINGS), "seed": "0,1"}}}}
     for job, (i, setting, seed) in enumerate((i, s, k) for i, s in enumerate(SETTINGS) for k in SEEDS):
-        metrics: dict = {"status": "ok", "config": {"data": {"scene": "default"}, "seed": seed}}
+        metrics: dict = made_up_ok_record(seed)  # complete, then each row's value made up
         held[(setting, seed)] = {}
         for _, key, _ in ROWS:
             value = made_up_value(key, i, seed)
             gap = GAPS.get((setting, seed), {}).get(key, "none")
             if gap == "absent":
                 held[(setting, seed)][key] = None
+                *parents, last = key.split(".")
+                node = metrics
+                for part in parents:
+                    node = node[part]
+                del node[last]
                 continue
             if gap != "none":
                 value = gap
@@ -482,9 +487,9 @@ def test_a_value_a_seed_lacks_is_left_out_of_the_mean_and_the_cell_says_over_how
     alex = table.cell("quality.test.lpips_alex", "huber")
     assert alex.values == [held[("huber", 0)]["quality.test.lpips_alex"]] and alex.seeds == 2 and alex.std is None
     assert alex.text(".3f") == f"{held[('huber', 0)]['quality.test.lpips_alex']:.3f} (1 of 2 seeds)"
-    # log_cosh seed 0 has LPIPS vgg NaN; mse seed 0 has no samples_per_ray.train at all: likewise
+    # log_cosh seed 0 has LPIPS vgg NaN; mse seed 0 has no cost.parameters at all: likewise
     assert table.cell("quality.test.lpips_vgg", "log_cosh").values == [held[("log_cosh", 1)]["quality.test.lpips_vgg"]]
-    assert table.cell("cost.samples_per_ray.train", "mse").values == [held[("mse", 1)]["cost.samples_per_ray.train"]]
+    assert table.cell("cost.parameters", "mse").values == [held[("mse", 1)]["cost.parameters"]]
     # log_cosh has no render time in either seed: a dash, and no count
     render = table.cell("cost.render_s_per_image", "log_cosh")
     assert render.values == [] and render.text(".3f") == "–" and not render.partial

@@ -72,7 +72,7 @@ def test_a_ddp_run_writes_one_metrics_json_with_the_whole_jobs_cost(ddp_run):
 def test_the_test_metrics_of_a_ddp_run_are_those_of_a_one_process_test_of_its_weights(ddp_run):
     import hydra
 
-    from nerf_lab.runs import load_system
+    from nerf_lab.saved_runs import load_system
 
     metrics = json.loads((ddp_run / "metrics.json").read_text())
     system, cfg, _ = load_system(ddp_run)  # checkpoints/last.ckpt, no renders written

@@ -13,8 +13,8 @@ from omegaconf import OmegaConf
 from conftest import TINY, run_with_recipe
 from nerf_lab.distill import DistillObjective, Distillation, Teacher, camera_band, novel_poses
 from nerf_lab.errors import UserInputError
-from nerf_lab.rendering import render_rays
-from nerf_lab.runs import load_system
+from nerf_lab.volume_rendering import render_rays
+from nerf_lab.saved_runs import load_system
 
 QUICK = [*TINY, "data.resolution=32", "system.lpips_nets=[]", "system.turntable_frames=0", "callbacks.collapse_guard=null"]
 
@@ -248,7 +248,7 @@ def test_the_lean_teacher_pass_is_dropped_where_the_coarse_field_misses_the_scen
     from test_rendering import _SphereField
 
     from nerf_lab.cameras import rays_from_pose, spherical_pose
-    from nerf_lab.rendering import RaySamplingConfig, render_image
+    from nerf_lab.volume_rendering import RaySamplingConfig, render_image
 
     class Blind(_SphereField):
         def density(self, positions):

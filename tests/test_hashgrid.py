@@ -160,7 +160,7 @@ def test_hash_grid_field_packed_evaluation_equals_the_full_one():
 @pytest.mark.parametrize("autocast", [False, True], ids=["fp32", "bf16-mixed"])
 def test_a_few_hash_grid_training_steps_are_finite_and_lower_the_loss(autocast):
     from nerf_lab.optim import adam
-    from nerf_lab.rendering import RaySamplingConfig, render_rays
+    from nerf_lab.volume_rendering import RaySamplingConfig, render_rays
 
     torch.manual_seed(6)
     field = small_field()

@@ -6,7 +6,7 @@ import math
 import torch
 
 from nerf_lab.cameras import NDCCamera, rays_from_pose
-from nerf_lab.rendering import RaySamplingConfig, render_rays
+from nerf_lab.volume_rendering import RaySamplingConfig, render_rays
 
 NDC = NDCCamera(fx=40.0, fy=36.0, width=32, height=24, near_plane=1.0)
 

@@ -9,7 +9,7 @@ import torch
 from torch import nn
 
 from nerf_lab.occupancy import OccupancyGrid, evaluate_field
-from nerf_lab.rendering import RaySamplingConfig, composite, render_rays
+from nerf_lab.volume_rendering import RaySamplingConfig, composite, render_rays
 
 RADIUS = 0.5
 

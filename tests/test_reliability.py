@@ -108,7 +108,7 @@ def test_non_finite_steps_in_a_row_stop_the_run_keeping_the_last_good_checkpoint
 
 
 def test_the_command_line_reports_a_stopped_run_in_one_line(capsys):
-    from nerf_lab.cli import exit_on_user_error
+    from nerf_lab.user_errors import exit_on_user_error
 
     with pytest.raises(SystemExit) as exited, exit_on_user_error():
         raise RunStopped("run stopped: 3 steps in a row had a non-finite loss")
@@ -117,7 +117,7 @@ def test_the_command_line_reports_a_stopped_run_in_one_line(capsys):
 
 
 def test_max_skipped_in_row_must_be_positive(tiny_cfg):
-    from nerf_lab.cli import user_error
+    from nerf_lab.user_errors import user_error
 
     tiny_cfg.system.max_skipped_in_row = 0
     with pytest.raises(Exception, match="max_skipped_in_row must be >= 1, got 0") as raised:

@@ -342,3 +342,22 @@ def test_a_table_whose_settings_differ_in_several_things_says_so_under_it(sweeps
     index = (tmp_path / "report" / "index.md").read_text()
     assert "Verdicts (Welch's 95% interval of the difference of seed means):" in index
     assert "PSNR − best (95% interval)" in text
+
+
+def test_one_setting_from_budget_sweeps_of_other_budgets_is_one_curve(tmp_path):
+    """A budget sweep over 1 and 2 minutes and another over 5 and 10 (grid.budgets differs, the list a sweep
+    covers): each setting is named by its own budget alone, so the two sweeps' runs of one setting make one
+    curve of four points."""
+    from nerf_lab.report import Run, by_experiment
+
+    def run(sweep: str, setting: str, budget: str, budgets: str) -> Run:
+        return Run(tmp_path / sweep / f"{setting}_{budget}", "budget", f"budget_setting={setting},grid.budget={budget}",
+                   0, 0, {"status": "ok"}, ["seed=0", "experiment=budget", f"grid.budgets='{budgets}'",
+                                            f"budget_setting={setting}", f"grid.budget={budget}"],
+                   ["budget_setting", "grid.budget"])
+
+    runs = [run(sweep, setting, budget, budgets) for sweep, budgets in (("a", "1,2"), ("b", "5,10"))
+            for setting in ("fast", "hashgrid") for budget in budgets.split(",")]
+    (_, group), = by_experiment(runs).values()
+    assert sorted({r.setting for r in group}) == [f"budget_setting={s},budget={b}" for s in ("fast", "hashgrid")
+                                                  for b in ("1", "10", "2", "5")]

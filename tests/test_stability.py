@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 from nerf_lab.device import cpu_has_bf16
 from nerf_lab.encoding import frequency_encode
 from nerf_lab.fields import NeRFField
-from nerf_lab.rendering import LAST_DELTA, MAX_DENSITY, RaySamplingConfig, composite, render_rays
+from nerf_lab.volume_rendering import LAST_DELTA, MAX_DENSITY, RaySamplingConfig, composite, render_rays
 from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
 
 MODES = ["float64", "float32", "bf16-autocast"]

@@ -36,7 +36,7 @@ FAKE_RUN = {"run/.hydra/config.yaml": "seed: 0\n", "run/checkpoints/last.ckpt": 
 #: A poses file of one view (what nerf_lab.render reads before the run).
 POSES = '{"camera_angle_x": 0.7, "w": 8, "h": 8, "frames": [{"transform_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]]}]}'
 #: A finished run's metrics.json that says it failed (what the resolvers read).
-FAILED_RUN = {"failed/metrics.json": '{"status": "failed", "error": "out of memory"}\n'}
+FAILED_RUN = {"failed/metrics.json": '{"status": "failed", "error": "out of memory", "config": {}}\n'}
 
 CASES = [
     # resuming
@@ -57,7 +57,7 @@ CASES = [
     Case("warmup", ["train.py", "scheduler.warmup_steps=-1"],
          "scheduler: need warmup_steps >= 0 and 0 < warmup_start_ratio <= 1, got -1, 0.01"),
     Case("occupancy without its grid", ["train.py", "model.occupancy=true", "system.occupancy_grid=null"],
-         "model.occupancy=true needs system.occupancy_grid (conf/train.yaml)"),
+         "model.occupancy=true needs system.occupancy_grid (conf/system/default.yaml)"),
     Case("threads", ["train.py", "threads=0"], "threads=0: expected auto or a whole number >= 1"),
     Case("collapse guard remedies", ["train.py", "callbacks.collapse_guard.remedies=[foo]"],
          "callbacks.collapse_guard.remedies: unknown ['foo']; the remedies are ['mse_startup', 'longer_startup', "
@@ -114,6 +114,9 @@ CASES = [
     Case("a report over a broken metrics.json", ["-m", "nerf_lab.report", "{tmp}/broken", "--table"],
          "{tmp}/broken/metrics.json: not valid JSON (Expecting value: line 1 column 12 (char 11))",
          {"broken/metrics.json": '{"status": '}),
+    Case("a report over a record that does not fit the schema", ["-m", "nerf_lab.report", "{tmp}/odd", "--table"],
+         "{tmp}/odd/metrics.json: not a nerf_lab run record (status: expected one of ok, stopped, interrupted, "
+         "failed, found 'done')", {"odd/metrics.json": '{"status": "done"}'}),
     Case("curves of a run without validation rows", ["-m", "nerf_lab.report.curves", "{tmp}/run"],
          "{tmp}/run/logs/metrics.csv: no validation rows with val/psnr and time/train_step_s",
          {"run/logs/metrics.csv": "step,train/loss\n1,0.5\n"}),
@@ -144,7 +147,9 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+@pytest.mark.parametrize("case", [pytest.param(c, marks=pytest.mark.records_by_hand)  # records made to be refused
+                                  if any(f.endswith("metrics.json") for f in c.files) else c for c in CASES],
+                         ids=[c.name for c in CASES])
 def test_a_user_error_is_one_line_and_exit_status_2(case, tmp_path, capsys, scene_cache):
     command, message = case.prepared(tmp_path)
     if command[0] == "train.py":
@@ -228,6 +233,9 @@ def saved_run_cases(saved_run, tmp_path_factory) -> dict[str, tuple[list[str], s
         ("distill: a teacher of another scene", ["train.py", "model=small", "distill=teacher", f"distill.teacher={run}",
                                                  "data.scene=thin"],
          f"teacher {run} trained on another scene than this run: the simulated scenes differ (spec hash "),
+        ("bench_unbounded: a run not on a simulated capture", ["-m", "nerf_lab.bench_unbounded", str(run), "--scene",
+                                                                str(tmp)],
+         f"{run}: its test views ("),
         ("DDP with novel rays", ["train.py", "model=small", "trainer=ddp", "trainer.devices=2", "distill=teacher",
                                  f"distill.teacher={run}"],
          "distill.novel_fraction=0.25 is not supported with 2 DDP processes (each would draw the same novel rays); "
@@ -240,7 +248,8 @@ def saved_run_cases(saved_run, tmp_path_factory) -> dict[str, tuple[list[str], s
 SAVED_RUN_CASES = ["render: --path spiral of an object scene", "render: a checkpoint holding a list",
                    "render: a state_dict that is not a mapping", "render: weights of another model",
                    "render: an unreadable checkpoint", "resume: a weights-only checkpoint",
-                   "resume: a checkpoint of another model", "distill: a teacher of another scene", "DDP with novel rays"]
+                   "resume: a checkpoint of another model", "distill: a teacher of another scene",
+                   "bench_unbounded: a run not on a simulated capture", "DDP with novel rays"]
 
 
 @pytest.mark.parametrize("name", SAVED_RUN_CASES)

@@ -7,6 +7,8 @@
 # 26.60 at 128 and 26.69 at 256 (one each); docs/performance.md: Accuracy per second), 64 samples per ray.  The paper's:
 # model.field.n_levels=16 model.field.n_features=2 model.field.log2_table_size=19 model.field.max_resolution=2048
 # model.n_coarse=128
+defaults:
+  - override /optimizer@_global_.optimizer: instant_ngp
 field:
   _target_: nerf_lab.fields.HashGridField
   aabb: ${model.aabb}
@@ -28,11 +30,7 @@ coarse_field: ${model.field}   # the one field renders: there is no fine pass
 fine_field: null
 n_coarse: 64
 n_fine: 0
-# the paper's optimiser: Adam with beta2 0.99, epsilon 1e-15, L2 1e-6 on the MLP weights (not the table)
-lr: 1.0e-2
-adam_beta2: 0.99
-adam_eps: 1.0e-15
-weight_decay: 1.0e-6
+lr: 1.0e-2   # with the paper's Adam (defaults: optimizer=instant_ngp)
 last_interval: far   # the background lies beyond the box
 # the whole batch at once: the table's gradient is zero-filled and added in full once per micro-batch, so at 256
 # the step spent more time on that than on the MLPs (bench step, one thread, AMD EPYC: ~10k rays/s at 256,

@@ -128,16 +128,7 @@ def read_transforms(path: str | Path) -> dict:
         raise DatasetFormatError(f"{path}: is a directory, expected a transforms JSON file")
     if not path.is_file():
         raise DatasetFormatError(f"{path}: file not found")
-    try:
-        raw = path.read_bytes()
-    except OSError as err:
-        raise DatasetFormatError(f"{path}: cannot read the file ({err.strerror or err})") from None
-    try:
-        meta = json.loads(raw)
-    except json.JSONDecodeError as err:
-        raise DatasetFormatError(f"{path}: not valid JSON ({err})") from None
-    except UnicodeDecodeError:
-        raise DatasetFormatError(f"{path}: not valid JSON (the file is not UTF-8 text)") from None
+    meta = read_json_file(path)
     if not isinstance(meta, dict):
         raise DatasetFormatError(f"{path}: expected a JSON object with 'camera_angle_x' and 'frames' at the top "
                                  f"level, got {_describe(meta)}")
@@ -262,6 +253,77 @@ def resize_images(images: Tensor, height: int, width: int) -> Tensor:
     return x.permute(0, 2, 3, 1).contiguous()
 
 
+def blender_frames(blender_dir: Path) -> list[tuple[str, int, dict, float, Path]]:
+    """(split, index, frame, camera_angle_x, its json) of the train then test frames of a Blender-format scene,
+    for the writers that turn one into a capture's layout; every frame's ``file_path`` a non-empty string (a
+    test split that is missing or has no frames, as the simulator writes for ``views.test = 0``, is skipped)."""
+    frames = []
+    for split in ("train", "test"):
+        meta_path = blender_dir / f"transforms_{split}.json"
+        if split == "test" and (not meta_path.is_file() or _has_no_frames(meta_path)):
+            continue
+        if not meta_path.is_file():
+            raise DatasetFormatError(f"{meta_path}: file not found (a Blender-format scene dir holds "
+                                     f"transforms_train.json and transforms_test.json)")
+        meta = read_transforms(meta_path)
+        for k, frame in enumerate(meta["frames"]):
+            file_path = frame.get("file_path")
+            if not isinstance(file_path, str) or not file_path.strip():
+                raise DatasetFormatError(f"{meta_path}: frames[{k}].file_path must be a non-empty string (its image, "
+                                         f"relative to the json), got {_describe(file_path)}")
+            frames.append((split, k, frame, float(meta["camera_angle_x"]), meta_path))
+    return frames
+
+
+def _has_no_frames(path: Path) -> bool:
+    try:
+        meta = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return False  # read_transforms says what is wrong
+    return isinstance(meta, dict) and meta.get("frames") == []
+
+
+def read_json_file(path: Path, expected: str = "") -> object:
+    """The parsed JSON of the file ``path``; one that cannot be read or is not JSON (or not UTF-8) is a
+    DatasetFormatError naming it, with ``, expected <expected>`` after the reason where ``expected`` is given."""
+    suffix = f", expected {expected}" if expected else ""
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise DatasetFormatError(f"{path}: cannot read the file ({err.strerror or err})") from None
+    try:
+        return json.loads(raw)
+    except json.JSONDecodeError as err:
+        raise DatasetFormatError(f"{path}: not valid JSON ({err}){suffix}") from None
+    except UnicodeDecodeError:
+        raise DatasetFormatError(f"{path}: not valid JSON (the file is not UTF-8 text){suffix}") from None
+
+
+def check_data_dir(root: Path, expected: str) -> None:
+    """A reader's data dir is there and is a dir; else one DatasetFormatError naming it and ``expected``
+    (what such a dir holds)."""
+    if not root.exists():
+        raise DatasetFormatError(f"{root}: data dir not found (expected {expected})")
+    if not root.is_dir():
+        raise DatasetFormatError(f"{root}: is a file, not a data dir (expected {expected})")
+
+
+def _split_transforms(root: Path, meta_path: Path) -> dict:
+    """A split's transforms json, read, after checking that the scene dir and the file are there; every frame's
+    ``file_path`` (where given) a non-empty string."""
+    check_data_dir(root, f"a Blender-format scene dir holding {meta_path.name}")
+    if not meta_path.exists():
+        raise DatasetFormatError(f"{meta_path}: file not found (a Blender-format scene dir holds "
+                                 f"transforms_train.json, transforms_val.json and transforms_test.json)")
+    meta = read_transforms(meta_path)
+    for k, frame in enumerate(meta["frames"]):
+        file_path = frame.get("file_path")
+        if "file_path" in frame and (not isinstance(file_path, str) or not file_path.strip()):
+            raise DatasetFormatError(f"{meta_path}: frames[{k}].file_path must be a non-empty string (an image "
+                                     f"path relative to the json), got {_describe(file_path)}")
+    return meta
+
+
 def load_split(
     root: str | Path,
     split: str,
@@ -278,23 +340,9 @@ def load_split(
     """
     root = Path(root)
     meta_path = root / f"transforms_{split}.json"
-    if not root.exists():
-        raise DatasetFormatError(f"{root}: data dir not found (expected a Blender-format scene dir holding "
-                                 f"{meta_path.name})")
-    if not root.is_dir():
-        raise DatasetFormatError(f"{root}: is a file, not a data dir (expected a Blender-format scene dir "
-                                 f"holding {meta_path.name})")
-    if not meta_path.exists():
-        raise DatasetFormatError(f"{meta_path}: file not found (a Blender-format scene dir holds "
-                                 f"transforms_train.json, transforms_val.json and transforms_test.json)")
-    meta = read_transforms(meta_path)
+    meta = _split_transforms(root, meta_path)
     frames = meta["frames"]
     poses = torch.tensor(np.array([f["transform_matrix"] for f in frames], dtype=np.float32))
-    for k, frame in enumerate(frames):
-        file_path = frame.get("file_path")
-        if "file_path" in frame and (not isinstance(file_path, str) or not file_path.strip()):
-            raise DatasetFormatError(f"{meta_path}: frames[{k}].file_path must be a non-empty string (an image "
-                                     f"path relative to the json), got {_describe(file_path)}")
     has_files = all("file_path" in f for f in frames)
     if require_images and not has_files:
         missing = next(k for k, f in enumerate(frames) if "file_path" not in f)

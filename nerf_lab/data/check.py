@@ -101,7 +101,7 @@ def check(fmt: str, root: str | Path, words: list[str], pixels: bool = True) -> 
 
 
 def main(argv: list[str] | None = None) -> int:
-    from nerf_lab.cli import exit_on_user_error
+    from nerf_lab.user_errors import exit_on_user_error
 
     parser = argparse.ArgumentParser(prog="python -m nerf_lab.data.check", description=__doc__.split("\n\n")[0])
     parser.add_argument("format", choices=FORMATS, help="the dir's format (train.py's data=...)")

@@ -20,7 +20,6 @@ Conventions:
 
 from __future__ import annotations
 
-import json
 import math
 import struct
 from dataclasses import dataclass, field
@@ -31,7 +30,7 @@ import torch
 from torch import Tensor
 
 from nerf_lab.cameras import camera_directions, focal_from_fov, scale_intrinsics
-from nerf_lab.data.blender import DatasetFormatError, read_image, read_transforms
+from nerf_lab.data.blender import DatasetFormatError, blender_frames, read_image
 from nerf_lab.data.captures import (
     Capture,
     classify_scene,
@@ -664,13 +663,48 @@ def read_colmap(root: str | Path, llffhold: int = 8, images_dir: str = "images",
     points = read_points3d(points_path) if points_path is not None else ColmapPoints.empty()
     if len(points):
         check_finite(points.xyz, f"{points_path}", "the 3-D points' xyz")
+    views = _registered_views(root / images_dir, sorted(images.values(), key=lambda im: im.name), cameras,
+                              cameras_path, images_path)
+    c2w_cv = np.linalg.inv(views.w2c)
+    c2w_cv[:, 3] = (0.0, 0.0, 0.0, 1.0)
+    file_poses = torch.from_numpy(c2w_cv @ np.diag([1.0, -1.0, -1.0, 1.0]))  # OpenCV -> OpenGL axes
+    kind = scene_type or scene_type_of(file_poses)
+    depths = _point_depths(points.xyz, views.w2c, views.intrinsics, views.sizes) if len(points) else np.zeros(0)
+    world_from_file, near, far = _normalisation(kind, file_poses, depths)
+    return Capture(
+        poses=apply_to_poses(world_from_file, file_poses),
+        intrinsics=torch.from_numpy(views.intrinsics),
+        height=views.sizes[0][0],
+        width=views.sizes[0][1],
+        image_paths=views.paths,
+        splits=holdout_split(len(views.paths), llffhold),
+        near=float(near),
+        far=float(far),
+        scene_type=kind,
+        world_from_file=world_from_file,
+        distortion=torch.from_numpy(views.distortion) if np.any(views.distortion) else None,
+        source=images_path,
+    )
 
-    ordered = sorted(images.values(), key=lambda im: im.name)
+
+@dataclass
+class _Views:
+    """The registered images in name order: world-to-camera (n, 4, 4) OpenCV, intrinsics (n, 4) at the files'
+    size, distortion (n, 5) OpenCV (k1, k2, p1, p2, k3), the image files, their (height, width)."""
+    w2c: np.ndarray
+    intrinsics: np.ndarray
+    distortion: np.ndarray
+    paths: list[Path]
+    sizes: list[tuple[int, int]]
+
+
+def _registered_views(image_dir: Path, ordered: list, cameras: dict, cameras_path: Path, images_path: Path) -> _Views:
+    """Each image's pose and camera, checked: its camera id known, a finite non-zero qvec and finite tvec, its
+    file present, of its camera's size or a uniformly scaled copy (the intrinsics then scaled), every image of
+    one size."""
     camera_cache: dict[int, tuple[np.ndarray, np.ndarray | None]] = {}
-    w2c = np.zeros((len(ordered), 4, 4))
-    intrinsics = np.zeros((len(ordered), 4))
-    distortion = np.zeros((len(ordered), 5))
-    paths, sizes = [], []
+    n = len(ordered)
+    views = _Views(np.zeros((n, 4, 4)), np.zeros((n, 4)), np.zeros((n, 5)), [], [])
     for k, im in enumerate(ordered):
         where = f"{images_path}: image {im.id} ('{im.name}')"
         if im.camera_id not in cameras:
@@ -687,9 +721,9 @@ def read_colmap(root: str | Path, llffhold: int = 8, images_dir: str = "images",
         if im.camera_id not in camera_cache:
             camera_cache[im.camera_id] = camera_intrinsics(camera, cameras_path)
         cam_k, cam_d = camera_cache[im.camera_id]
-        image_path = root / images_dir / im.name
+        image_path = image_dir / im.name
         if not image_path.is_file():
-            raise DatasetFormatError(f"{where} is missing from {root / images_dir}: no file {image_path} (expected "
+            raise DatasetFormatError(f"{where} is missing from {image_dir}: no file {image_path} (expected "
                                      f"every image {images_path.name} lists there)")
         width, height = _image_size(image_path, where)
         if (width, height) != (camera.width, camera.height):
@@ -699,63 +733,44 @@ def read_colmap(root: str | Path, llffhold: int = 8, images_dir: str = "images",
                                          f"camera {camera.id} in {cameras_path} is {camera.width}x{camera.height}: "
                                          f"expected that size or a uniformly scaled copy")
             cam_k = scale_intrinsics(torch.from_numpy(cam_k), sx, sy).numpy()
-        if sizes and (height, width) != sizes[0]:
-            (h0, w0) = sizes[0]
+        if views.sizes and (height, width) != views.sizes[0]:
+            (h0, w0) = views.sizes[0]
             raise DatasetFormatError(f"{images_path}: image '{im.name}' is {width}x{height} pixels but "
                                      f"'{ordered[0].name}' is {w0}x{h0}: expected all images of one size")
-        w2c[k] = np.eye(4)
-        w2c[k, :3, :3], w2c[k, :3, 3] = qvec_to_rotmat(im.qvec), im.tvec
-        intrinsics[k] = cam_k
+        views.w2c[k] = np.eye(4)
+        views.w2c[k, :3, :3], views.w2c[k, :3, 3] = qvec_to_rotmat(im.qvec), im.tvec
+        views.intrinsics[k] = cam_k
         if cam_d is not None:
-            distortion[k] = cam_d
-        paths.append(image_path)
-        sizes.append((height, width))
+            views.distortion[k] = cam_d
+        views.paths.append(image_path)
+        views.sizes.append((height, width))
+    return views
 
-    c2w_cv = np.linalg.inv(w2c)
-    c2w_cv[:, 3] = (0.0, 0.0, 0.0, 1.0)
-    file_poses = torch.from_numpy(c2w_cv @ np.diag([1.0, -1.0, -1.0, 1.0]))  # OpenCV -> OpenGL axes
-    kind = scene_type or scene_type_of(file_poses)
-    depths = _point_depths(points.xyz, w2c, intrinsics, sizes) if len(points) else np.zeros(0)
+
+def _normalisation(kind: str, file_poses: Tensor, depths: np.ndarray) -> tuple[Tensor, float, float]:
+    """(world_from_file, near, far) for a capture of ``kind`` with OpenGL camera-to-world ``file_poses`` and
+    its points' z-depths ``depths`` (file units; none: ranges from the cameras), as :func:`read_colmap` says."""
     if kind == "360":
         world_from_file = normalise_orbit(file_poses)
         scale = similarity_scale(world_from_file)
         if len(depths):
-            near, far = NEAR_MARGIN * np.percentile(depths, 1) * scale, FAR_MARGIN * np.percentile(depths, 99) * scale
-        else:
-            poses = apply_to_poses(world_from_file, file_poses)
-            distances = poses[:, :3, 3].norm(dim=-1)
-            near, far = 0.05 * float(distances.min()), 2.0 * float(distances.max())
+            return world_from_file, NEAR_MARGIN * np.percentile(depths, 1) * scale, \
+                FAR_MARGIN * np.percentile(depths, 99) * scale
+        distances = apply_to_poses(world_from_file, file_poses)[:, :3, 3].norm(dim=-1)
+        return world_from_file, 0.05 * float(distances.min()), 2.0 * float(distances.max())
+    average = _average_pose(file_poses)
+    if len(depths):
+        scale = 1.0 / max(float(np.percentile(depths, 5)), 1e-12)
     else:
-        average = _average_pose(file_poses)
-        if len(depths):
-            scale = 1.0 / max(float(np.percentile(depths, 5)), 1e-12)
-        else:
-            centres = file_poses[:, :3, 3]
-            spread = float((centres - centres.mean(0)).norm(dim=-1).pow(2).mean().sqrt())
-            scale = 0.1 / spread if spread > 1e-12 else 1.0
-        rotation = average[:3, :3].T
-        world_from_file = similarity(scale, rotation, -scale * (rotation @ average[:3, 3]))
-        if len(depths):
-            near, far = NEAR_MARGIN * np.percentile(depths, 1) * scale, FAR_MARGIN * np.percentile(depths, 99) * scale
-        else:
-            near, far = 1.0, 100.0
-    poses = apply_to_poses(world_from_file, file_poses)
-    any_distortion = bool(np.any(distortion))
-    return Capture(
-        poses=poses,
-        intrinsics=torch.from_numpy(intrinsics),
-        height=sizes[0][0],
-        width=sizes[0][1],
-        image_paths=paths,
-        splits=holdout_split(len(paths), llffhold),
-        near=float(near),
-        far=float(far),
-        scene_type=kind,
-        world_from_file=world_from_file,
-        distortion=torch.from_numpy(distortion) if any_distortion else None,
-        source=images_path,
-    )
-
+        centres = file_poses[:, :3, 3]
+        spread = float((centres - centres.mean(0)).norm(dim=-1).pow(2).mean().sqrt())
+        scale = 0.1 / spread if spread > 1e-12 else 1.0
+    rotation = average[:3, :3].T
+    world_from_file = similarity(scale, rotation, -scale * (rotation @ average[:3, 3]))
+    if len(depths):
+        return world_from_file, NEAR_MARGIN * np.percentile(depths, 1) * scale, \
+            FAR_MARGIN * np.percentile(depths, 99) * scale
+    return world_from_file, 1.0, 100.0
 
 def _image_size(path: Path, where: str) -> tuple[int, int]:
     """(width, height) of an image file, from its header."""
@@ -795,33 +810,6 @@ def _camera_params(model: str, fx: float, fy: float, cx: float, cy: float, k: np
     }[model]
 
 
-def _blender_frames(blender_dir: Path) -> list[tuple[str, int, dict, float]]:
-    """(split, index, frame, camera_angle_x) of the train then test frames of a Blender-format scene (a test
-    split that is missing or has no frames, as the simulator writes for ``views.test = 0``, is skipped)."""
-    frames = []
-    for split in ("train", "test"):
-        meta_path = blender_dir / f"transforms_{split}.json"
-        if split == "test" and (not meta_path.is_file() or _has_no_frames(meta_path)):
-            continue
-        if not meta_path.is_file():
-            raise DatasetFormatError(f"{meta_path}: file not found (a Blender-format scene dir holds "
-                                     f"transforms_train.json and transforms_test.json)")
-        meta = read_transforms(meta_path)
-        for k, frame in enumerate(meta["frames"]):
-            if not isinstance(frame.get("file_path"), str):
-                raise DatasetFormatError(f"{meta_path}: frames[{k}] has no string 'file_path' (its image)")
-            frames.append((split, k, frame, float(meta["camera_angle_x"])))
-    return frames
-
-
-def _has_no_frames(path: Path) -> bool:
-    try:
-        meta = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return False  # read_transforms says what is wrong
-    return isinstance(meta, dict) and meta.get("frames") == []
-
-
 def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = True, model: str = "PINHOLE",
                  distortion=None, *, n_points: int = 300, seed: int = 0) -> Path:
     """Convert a Blender-format scene (``transforms_{train,test}.json`` + RGBA PNGs, as nerf_lab's simulator
@@ -848,21 +836,11 @@ def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = Tr
     """
     from PIL import Image
 
-    from nerf_lab.data.distortion import distort, distort_images
+    from nerf_lab.data.distortion import distort_images
 
     blender_dir, out = Path(blender_dir), Path(out_dir)
-    if model not in _WRITABLE:
-        raise ValueError(f"model must be one of {', '.join(_WRITABLE)}, got {model!r}")
-    k = np.zeros(5)
-    if distortion is not None:
-        values = np.asarray(distortion, dtype=np.float64).reshape(-1)
-        if values.shape[0] not in (4, 5):
-            raise ValueError(f"distortion must be (k1, k2, p1, p2) or (k1, k2, p1, p2, k3), got {values.tolist()}")
-        k[: len(values)] = values
-        if model in _PINHOLES and np.any(k):
-            model = "OPENCV"
-    _camera_params(model, 1.0, 1.0, 0.0, 0.0, k)  # the model can hold the coefficients: fail before writing
-    frames = _blender_frames(blender_dir)
+    model, k = _writable_model(model, distortion)
+    frames = [f[:4] for f in blender_frames(blender_dir)]
     (out / "images").mkdir(parents=True, exist_ok=True)
     sparse = out / "sparse" / "0"
     sparse.mkdir(parents=True, exist_ok=True)
@@ -884,8 +862,7 @@ def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = Tr
         elif rgba.shape[:2] != size:
             raise DatasetFormatError(f"{where}: image {source} is {rgba.shape[1]}x{rgba.shape[0]} pixels, expected "
                                      f"{size[1]}x{size[0]} like the first image: all views of one size")
-        height, img_w = size
-        intr = np.array([focal, focal, 0.5 * img_w, 0.5 * height])
+        intr = np.array([focal, focal, 0.5 * size[1], 0.5 * size[0]])
         pinhole_rgb = rgb = _on_white(rgba)
         if np.any(k):
             rgb = distort_images(torch.from_numpy(rgb)[None], torch.from_numpy(intr), torch.from_numpy(k))[0][0].numpy()
@@ -895,42 +872,15 @@ def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = Tr
         c2w_gl = np.array(frame["transform_matrix"], dtype=np.float64)
         c2w_cv = c2w_gl @ np.diag([1.0, -1.0, -1.0, 1.0])
         rotation = c2w_cv[:3, :3].T
-        tvec = -rotation @ c2w_cv[:3, 3]
-        images.append(ColmapImage(index + 1, rotmat_to_qvec(rotation), tvec, 1, name))
+        images.append(ColmapImage(index + 1, rotmat_to_qvec(rotation), -rotation @ c2w_cv[:3, 3], 1, name))
         depth_path = source.with_name(source.stem + "_depth.npy")
         if per_view and depth_path.is_file():
-            depth = np.load(depth_path).astype(np.float64)
-            rows, cols = np.nonzero(depth > 0)
-            if len(rows):
-                pick = rng.choice(len(rows), size=min(per_view, len(rows)), replace=False)
-                rows, cols = rows[pick], cols[pick]
-                dirs = camera_directions(height, img_w, torch.from_numpy(intr), dtype=torch.float64)[rows, cols]
-                dirs = dirs / dirs.norm(dim=-1, keepdim=True)
-                world = (dirs.numpy() @ c2w_gl[:3, :3].T) * depth[rows, cols, None] + c2w_gl[:3, 3]
-                xy = np.stack([(cols + 0.5 - intr[2]) / intr[0], (rows + 0.5 - intr[3]) / intr[1]], axis=-1)
-                xy_d = distort(xy, k).numpy() if np.any(k) else xy
-                uv = xy_d * intr[:2] + intr[2:]
-                colours = np.clip(np.rint(pinhole_rgb[rows, cols] * 255.0), 0, 255).astype(np.uint8)
-                observations.extend((index + 1, uv[i], world[i], colours[i]) for i in range(len(rows)))
+            observations.extend(_depth_observations(np.load(depth_path).astype(np.float64), pinhole_rgb, c2w_gl,
+                                                    intr, k, index + 1, per_view, rng))
     if len(observations) > n_points:
         keep = np.sort(rng.choice(len(observations), size=n_points, replace=False))
         observations = [observations[i] for i in keep]
-    by_id = {im.id: im for im in images}
-    keypoints: dict[int, list] = {im.id: [] for im in images}
-    tracks = []
-    for point_index, (image_id, uv, _, _) in enumerate(observations):
-        tracks.append(np.array([[image_id, len(keypoints[image_id])]], dtype=np.int64))
-        keypoints[image_id].append((uv, point_index + 1))
-    for image_id, entries in keypoints.items():
-        if entries:
-            by_id[image_id].xys = np.array([uv for uv, _ in entries], dtype=np.float64)
-            by_id[image_id].point3d_ids = np.array([pid for _, pid in entries], dtype=np.int64)
-    if observations:
-        points = ColmapPoints(np.arange(1, len(observations) + 1, dtype=np.int64),
-                              np.array([o[2] for o in observations]), np.array([o[3] for o in observations]),
-                              np.zeros(len(observations)), tracks)
-    else:
-        points = ColmapPoints.empty()
+    points = _attach_points(images, observations)
     height, img_w = size
     params = _camera_params(model, focal, focal, 0.5 * img_w, 0.5 * height, k)
     suffix, other = (".bin", ".txt") if binary else (".txt", ".bin")
@@ -941,6 +891,65 @@ def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = Tr
     write_points3d(sparse / f"points3D{suffix}", points)
     return out
 
+
+def _writable_model(model: str, distortion) -> tuple[str, np.ndarray]:
+    """:func:`write_colmap`'s camera model and its OpenCV coefficients (k1, k2, p1, p2, k3): a pinhole model
+    with distortion promoted to OPENCV; a model that cannot hold them is a ValueError, raised before anything
+    is written."""
+    if model not in _WRITABLE:
+        raise ValueError(f"model must be one of {', '.join(_WRITABLE)}, got {model!r}")
+    k = np.zeros(5)
+    if distortion is not None:
+        values = np.asarray(distortion, dtype=np.float64).reshape(-1)
+        if values.shape[0] not in (4, 5):
+            raise ValueError(f"distortion must be (k1, k2, p1, p2) or (k1, k2, p1, p2, k3), got {values.tolist()}")
+        k[: len(values)] = values
+        if model in _PINHOLES and np.any(k):
+            model = "OPENCV"
+    _camera_params(model, 1.0, 1.0, 0.0, 0.0, k)  # the model can hold the coefficients
+    return model, k
+
+
+def _depth_observations(depth: np.ndarray, pinhole_rgb: np.ndarray, c2w_gl: np.ndarray, intr: np.ndarray,
+                        k: np.ndarray, image_id: int, count: int, rng) -> list[tuple]:
+    """Up to ``count`` of a view's surface points, drawn by ``rng`` from its exact depth map (H, W) (distance
+    along the unit pixel-centre ray, 0: no hit): (image id, keypoint uv in the written, distorted image,
+    world xyz, uint8 colour of the pinhole render)."""
+    from nerf_lab.data.distortion import distort
+
+    rows, cols = np.nonzero(depth > 0)
+    if not len(rows):
+        return []
+    pick = rng.choice(len(rows), size=min(count, len(rows)), replace=False)
+    rows, cols = rows[pick], cols[pick]
+    height, width = depth.shape
+    dirs = camera_directions(height, width, torch.from_numpy(intr), dtype=torch.float64)[rows, cols]
+    dirs = dirs / dirs.norm(dim=-1, keepdim=True)
+    world = (dirs.numpy() @ c2w_gl[:3, :3].T) * depth[rows, cols, None] + c2w_gl[:3, 3]
+    xy = np.stack([(cols + 0.5 - intr[2]) / intr[0], (rows + 0.5 - intr[3]) / intr[1]], axis=-1)
+    xy_d = distort(xy, k).numpy() if np.any(k) else xy
+    uv = xy_d * intr[:2] + intr[2:]
+    colours = np.clip(np.rint(pinhole_rgb[rows, cols] * 255.0), 0, 255).astype(np.uint8)
+    return [(image_id, uv[i], world[i], colours[i]) for i in range(len(rows))]
+
+
+def _attach_points(images: list, observations: list[tuple]) -> ColmapPoints:
+    """The points3D of ``observations`` (ids from 1, each with a one-element track), and each image's
+    keypoints (``xys``, ``point3d_ids``) set to the points it observed."""
+    by_id = {im.id: im for im in images}
+    keypoints: dict[int, list] = {im.id: [] for im in images}
+    tracks = []
+    for point_index, (image_id, uv, _, _) in enumerate(observations):
+        tracks.append(np.array([[image_id, len(keypoints[image_id])]], dtype=np.int64))
+        keypoints[image_id].append((uv, point_index + 1))
+    for image_id, entries in keypoints.items():
+        if entries:
+            by_id[image_id].xys = np.array([uv for uv, _ in entries], dtype=np.float64)
+            by_id[image_id].point3d_ids = np.array([pid for _, pid in entries], dtype=np.int64)
+    if not observations:
+        return ColmapPoints.empty()
+    return ColmapPoints(np.arange(1, len(observations) + 1, dtype=np.int64), np.array([o[2] for o in observations]),
+                        np.array([o[3] for o in observations]), np.zeros(len(observations)), tracks)
 
 def _on_white(rgba: np.ndarray) -> np.ndarray:
     """(H, W, 3) RGB of an RGBA image (H, W, 4) blended on white."""

@@ -448,6 +448,10 @@ class NeRFDataModule(pl.LightningDataModule):
         self.precrop_steps = int(precrop_steps or 0)
         self.precrop_seconds = None if precrop_seconds is None else float(precrop_seconds)
 
+    def startup_summary(self) -> dict[str, int | float | None]:
+        """The start-up as the batches follow it, for metrics.json (``nerf_lab.record``)."""
+        return {"precrop_steps": self.precrop_steps, "precrop_seconds": self.precrop_seconds}
+
     def prepare_data(self) -> None:
         self._dir = self.scene_dir  # generates a simulated scene once, before any process reads it
 

@@ -13,7 +13,6 @@ far depth bounds (of its COLMAP points). ``R``'s columns are the camera's axes i
 from __future__ import annotations
 
 import json
-import math
 import re
 from pathlib import Path
 
@@ -28,8 +27,9 @@ from nerf_lab.data.blender import (
     _frame_image_path,
     _read_depth,
     blend_and_resize,
+    blender_frames,
+    check_data_dir,
     read_image,
-    read_transforms,
 )
 from nerf_lab.data.captures import Capture, check_finite, classify_scene, holdout_split, similarity, whole_number
 from nerf_lab.errors import UserInputError
@@ -93,12 +93,7 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
     llffhold = whole_number("data.llffhold", llffhold, 0)
     root = Path(root)
     pb_path = root / _POSES_BOUNDS
-    if not root.exists():
-        raise DatasetFormatError(f"{root}: data dir not found (expected an LLFF capture dir holding "
-                                 f"{_POSES_BOUNDS} and images/ or images_<k>/)")
-    if not root.is_dir():
-        raise DatasetFormatError(f"{root}: is a file, not a data dir (expected an LLFF capture dir holding "
-                                 f"{_POSES_BOUNDS} and images/ or images_<k>/)")
+    check_data_dir(root, f"an LLFF capture dir holding {_POSES_BOUNDS} and images/ or images_<k>/")
     array = _read_poses_bounds(pb_path)
     image_dir = _image_dir(root, factor)
     images = sorted((p for p in image_dir.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES),
@@ -113,14 +108,7 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
     check_finite(array, str(pb_path), "the poses and bounds")
     rows = array[:, :15].reshape(n, 3, 5)
     hwf, bounds = rows[:, :, 4], array[:, 15:17]
-    if (bounds <= 0).any():
-        k, j = (int(i) for i in np.argwhere(bounds <= 0)[0])
-        raise DatasetFormatError(f"{pb_path}: row {k}'s {('near', 'far')[j]} bound (column {15 + j}) is "
-                                 f"{bounds[k, j]}, expected positive depth bounds")
-    if (hwf <= 0).any():
-        k, j = (int(i) for i in np.argwhere(hwf <= 0)[0])
-        raise DatasetFormatError(f"{pb_path}: row {k}'s {('h', 'w', 'focal')[j]} (column {5 * j + 4}) is "
-                                 f"{hwf[k, j]}, expected a positive image height, width and focal length")
+    _check_bounds_and_hwf(bounds, hwf, pb_path)
     poses_file = _opengl_poses(rows[:, :, :4], pb_path)
     height, width = _image_size(images[0])
     aspect = (width / height) / (hwf[:, 1] / hwf[:, 0])
@@ -131,19 +119,8 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
                                  f"within {ASPECT_TOLERANCE:.0%} of h/w (a downscaled copy of the images)")
     focal = hwf[:, 2] * width / hwf[:, 1]
     intrinsics = np.stack([focal, focal, np.full(n, 0.5 * width), np.full(n, 0.5 * height)], axis=-1)
-
-    poses_file_t = torch.from_numpy(poses_file)
     sc = 1.0 / (float(bounds.min()) * bd_factor)
-    scaled = poses_file_t.clone()
-    scaled[:, :3, 3] *= sc
-    if recentre:
-        inverse = torch.linalg.inv(average_pose(scaled))
-        world_from_file = inverse @ similarity(sc, torch.eye(3, dtype=torch.float64),
-                                               torch.zeros(3, dtype=torch.float64))
-        poses = inverse @ scaled
-    else:
-        world_from_file = similarity(sc, torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64))
-        poses = scaled
+    world_from_file, poses = _normalised(torch.from_numpy(poses_file), sc, recentre)
     return Capture(
         poses=poses,
         intrinsics=torch.from_numpy(intrinsics),
@@ -158,6 +135,30 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
         distortion=None,
         source=pb_path,
     )
+
+
+def _check_bounds_and_hwf(bounds: np.ndarray, hwf: np.ndarray, pb_path: Path) -> None:
+    """Positive depth bounds (n, 2) and a positive height, width and focal length (n, 3) in every row."""
+    if (bounds <= 0).any():
+        k, j = (int(i) for i in np.argwhere(bounds <= 0)[0])
+        raise DatasetFormatError(f"{pb_path}: row {k}'s {('near', 'far')[j]} bound (column {15 + j}) is "
+                                 f"{bounds[k, j]}, expected positive depth bounds")
+    if (hwf <= 0).any():
+        k, j = (int(i) for i in np.argwhere(hwf <= 0)[0])
+        raise DatasetFormatError(f"{pb_path}: row {k}'s {('h', 'w', 'focal')[j]} (column {5 * j + 4}) is "
+                                 f"{hwf[k, j]}, expected a positive image height, width and focal length")
+
+
+def _normalised(poses_file: Tensor, sc: float, recentre: bool) -> tuple[Tensor, Tensor]:
+    """NeRF's normalisation of OpenGL camera-to-world ``poses_file`` (n, 4, 4) float64: translations scaled by
+    ``sc``, then (``recentre``) expressed in the frame of their average pose. Returns (world_from_file, poses)."""
+    scaled = poses_file.clone()
+    scaled[:, :3, 3] *= sc
+    scaling = similarity(sc, torch.eye(3, dtype=torch.float64), torch.zeros(3, dtype=torch.float64))
+    if not recentre:
+        return scaling, scaled
+    inverse = torch.linalg.inv(average_pose(scaled))
+    return inverse @ scaling, inverse @ scaled
 
 
 def _read_poses_bounds(path: Path) -> np.ndarray:
@@ -307,17 +308,9 @@ def write_llff(blender_dir: str | Path, out_dir: str | Path, factor: int = 1) ->
                               f"write into a new dir")
     background = _scene_background(blender_dir)
     views = []  # (where, image path, focal at the frame's size, c2w (4, 4) float64)
-    for split in ("train", "test"):
-        meta_path = blender_dir / f"transforms_{split}.json"
-        meta = read_transforms(meta_path)
-        for k, frame in enumerate(meta["frames"]):
-            where = f"{meta_path}: frames[{k}]"
-            file_path = frame.get("file_path")
-            if not isinstance(file_path, str) or not file_path.strip():
-                raise DatasetFormatError(f"{where}: needs a 'file_path' (its image, relative to the json), got "
-                                         f"{file_path!r}")
-            views.append((where, _frame_image_path(blender_dir, file_path), float(meta["camera_angle_x"]),
-                          np.array(frame["transform_matrix"], dtype=np.float64)))
+    for _, k, frame, angle, meta_path in blender_frames(blender_dir):
+        views.append((f"{meta_path}: frames[{k}]", _frame_image_path(blender_dir, frame["file_path"]), angle,
+                      np.array(frame["transform_matrix"], dtype=np.float64)))
     digits = max(3, len(str(len(views) - 1)))
     rows, size = [], None
     for index, (where, path, angle, c2w) in enumerate(views):

@@ -41,8 +41,9 @@ from nerf_lab.data.blender import (
     _check_pose,
     _describe,
     _frame_image_path,
+    blender_frames,
     read_image,
-    read_transforms,
+    read_json_file,
 )
 from nerf_lab.data.captures import (
     Capture,
@@ -215,17 +216,7 @@ def _load_json(root: str | Path) -> tuple[Path, dict]:
                                  f"of the capture, as ns-process-data writes it)")
     if path.is_dir():
         raise DatasetFormatError(f"{path}: is a directory, expected nerfstudio's {TRANSFORMS} file")
-    try:
-        raw = path.read_bytes()
-    except OSError as err:
-        raise DatasetFormatError(f"{path}: cannot read the file ({err.strerror or err})") from None
-    try:
-        meta = json.loads(raw)
-    except json.JSONDecodeError as err:
-        raise DatasetFormatError(f"{path}: not valid JSON ({err}), expected nerfstudio's {TRANSFORMS}") from None
-    except UnicodeDecodeError:
-        raise DatasetFormatError(f"{path}: not valid JSON (the file is not UTF-8 text), expected nerfstudio's "
-                                 f"{TRANSFORMS}") from None
+    meta = read_json_file(path, f"nerfstudio's {TRANSFORMS}")
     if not isinstance(meta, dict):
         raise DatasetFormatError(f"{path}: expected a JSON object with 'frames' and the intrinsics at the top "
                                  f"level, got {_describe(meta)}")
@@ -506,33 +497,26 @@ def write_nerfstudio(blender_dir: str | Path, out_dir: str | Path, per_frame_int
     blender_dir, out = Path(blender_dir), Path(out_dir)
     (out / "images").mkdir(parents=True, exist_ok=True)
     frames, names, cameras, size = [], {"train": [], "test": []}, [], None
-    for split in ("train", "test"):
-        meta_path = blender_dir / f"transforms_{split}.json"
-        meta = read_transforms(meta_path)
-        for k, frame in enumerate(meta["frames"]):
-            where = f"{meta_path}: frames[{k}]"
-            file_path = frame.get("file_path")
-            if not isinstance(file_path, str) or not file_path.strip():
-                raise DatasetFormatError(f"{where}.file_path must be a non-empty string (its image, relative to "
-                                         f"the json), got {_describe(file_path)}")
-            image_path = _frame_image_path(blender_dir, file_path)
-            if not image_path.is_file():
-                raise DatasetFormatError(f"{where}: image '{file_path}' not found at {image_path}")
-            rgba = read_image(image_path, where)
-            height, width = rgba.shape[:2]
-            if size is None:
-                size = (height, width)
-            elif (height, width) != size:
-                raise DatasetFormatError(f"{where}: image {image_path} is {width}x{height} pixels, expected "
-                                         f"{size[1]}x{size[0]} like the first view: all images one size")
-            rgb = rgba[..., :3] * rgba[..., 3:] + (1.0 - rgba[..., 3:])
-            name = f"images/frame_{len(frames):05d}.png"
-            Image.fromarray(np.clip(np.rint(rgb * 255.0), 0, 255).astype(np.uint8), mode="RGB").save(out / name)
-            focal = focal_from_fov(float(meta["camera_angle_x"]), width)
-            cameras.append({"fl_x": focal, "fl_y": focal, "cx": 0.5 * width, "cy": 0.5 * height,
-                            "w": width, "h": height, "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0})
-            frames.append({"file_path": name, "transform_matrix": frame["transform_matrix"]})
-            names[split].append(name)
+    for split, k, frame, angle, meta_path in blender_frames(blender_dir):
+        where = f"{meta_path}: frames[{k}]"
+        image_path = _frame_image_path(blender_dir, frame["file_path"])
+        if not image_path.is_file():
+            raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {image_path}")
+        rgba = read_image(image_path, where)
+        height, width = rgba.shape[:2]
+        if size is None:
+            size = (height, width)
+        elif (height, width) != size:
+            raise DatasetFormatError(f"{where}: image {image_path} is {width}x{height} pixels, expected "
+                                     f"{size[1]}x{size[0]} like the first view: all images one size")
+        rgb = rgba[..., :3] * rgba[..., 3:] + (1.0 - rgba[..., 3:])
+        name = f"images/frame_{len(frames):05d}.png"
+        Image.fromarray(np.clip(np.rint(rgb * 255.0), 0, 255).astype(np.uint8), mode="RGB").save(out / name)
+        focal = focal_from_fov(angle, width)
+        cameras.append({"fl_x": focal, "fl_y": focal, "cx": 0.5 * width, "cy": 0.5 * height,
+                        "w": width, "h": height, "k1": 0.0, "k2": 0.0, "p1": 0.0, "p2": 0.0})
+        frames.append({"file_path": name, "transform_matrix": frame["transform_matrix"]})
+        names[split].append(name)
     per_frame = per_frame_intrinsics or any(c != cameras[0] for c in cameras)
     transforms: dict = {"camera_model": "OPENCV"}
     if per_frame:

@@ -435,7 +435,6 @@ def resolve_spec(spec: Mapping) -> dict:
     if not isinstance(spec, Mapping):
         raise SceneSpecError(f"scene spec must be a mapping, got {type(spec).__name__}")
     _check_keys(spec, _TOP_KEYS, "")
-
     name = spec.get("name", "scene")
     if not isinstance(name, str) or not re.fullmatch(r"[A-Za-z0-9_.\-]+", name):
         raise _err("name", f"must be a non-empty string of letters, digits, '_', '-', '.', got {name!r}")
@@ -443,48 +442,63 @@ def resolve_spec(spec: Mapping) -> dict:
     if not isinstance(description, str):
         raise _err("description", f"must be a string, got {description!r}")
     seed = _number(spec.get("seed", 0), "seed", lo=0, integer=True)
-
-    effects_raw = spec.get("effects", ["lambert"])
-    if effects_raw is None:
-        effects_raw = []
-    if isinstance(effects_raw, str) or not isinstance(effects_raw, Sequence):
-        raise _err("effects", f"must be a list of effect names, got {effects_raw!r}")
-    for i, e in enumerate(effects_raw):
-        if e not in EFFECTS:
-            raise _err(f"effects[{i}]", f"unknown effect {e!r} (known: {', '.join(EFFECTS)})")
-    if len(set(effects_raw)) != len(effects_raw):
-        raise _err("effects", f"lists an effect twice: {list(effects_raw)}")
-    effects = [e for e in EFFECTS if e in effects_raw]
-
+    effects = _resolve_effects(spec.get("effects", ["lambert"]))
     ambient = _color(spec.get("ambient", 0.3), "ambient")
-
     bg = spec.get("background", [1.0, 1.0, 1.0])
     if isinstance(bg, str):
         if bg != "transparent":
             raise _err("background", f"must be [r, g, b] or 'transparent', got {bg!r}")
     else:
         bg = _color(bg, "background", hi=1.0)
-
     objects_raw = spec.get("objects")
     if isinstance(objects_raw, (str, Mapping)) or not isinstance(objects_raw, Sequence) or not objects_raw:
         raise _err("objects", "must be a non-empty list of objects")
     objects = [_resolve_object(o, i) for i, o in enumerate(objects_raw)]
-
-    lights_raw = spec.get("lights", _DEFAULT_LIGHTS)
-    if lights_raw is None:
-        lights_raw = []
-    if isinstance(lights_raw, (str, Mapping)) or not isinstance(lights_raw, Sequence):
-        raise _err("lights", "must be a list of lights")
-    lights = [_resolve_light(li, i) for i, li in enumerate(lights_raw)]
-
+    lights = [_resolve_light(li, i) for i, li in enumerate(_listed(spec.get("lights", _DEFAULT_LIGHTS), "lights",
+                                                                     "lights"))]
     cameras = _resolve_cameras(spec.get("cameras"))
+    media = [_resolve_medium(m, i) for i, m in enumerate(_listed(spec.get("media", []) or [], "media", "media"))]
+    _check_effects_needed(objects, media, effects)
+    resolved = {"name": name, "description": description, "seed": seed, "effects": effects, "ambient": ambient,
+                "background": bg, "objects": objects, "lights": lights, "cameras": cameras, "media": media,
+                **_resolve_effect_blocks(spec, effects)}
+    # fog without bounds fills the objects' bounding sphere about the camera target
+    r_objects = bounding_radius(resolved, include_media=False)
+    for med in media:
+        if med["type"] == "fog" and med["bounds"] is None:
+            if med["sphere"]["center"] is None:
+                med["sphere"]["center"] = list(cameras["target"])
+            if med["sphere"]["radius"] is None:
+                med["sphere"]["radius"] = r_objects
+    return resolved
 
-    media_raw = spec.get("media", []) or []
-    if isinstance(media_raw, (str, Mapping)) or not isinstance(media_raw, Sequence):
-        raise _err("media", "must be a list of media")
-    media = [_resolve_medium(m, i) for i, m in enumerate(media_raw)]
 
-    # --- effects the materials / blocks need
+def _listed(raw, key: str, what: str) -> Sequence:
+    """``raw`` as the list ``key`` must be (None: empty)."""
+    if raw is None:
+        return []
+    if isinstance(raw, (str, Mapping)) or not isinstance(raw, Sequence):
+        raise _err(key, f"must be a list of {what}")
+    return raw
+
+
+def _resolve_effects(raw) -> list[str]:
+    """The spec's effects, each known and listed once, in :data:`EFFECTS`' order."""
+    if raw is None:
+        raw = []
+    if isinstance(raw, str) or not isinstance(raw, Sequence):
+        raise _err("effects", f"must be a list of effect names, got {raw!r}")
+    for i, e in enumerate(raw):
+        if e not in EFFECTS:
+            raise _err(f"effects[{i}]", f"unknown effect {e!r} (known: {', '.join(EFFECTS)})")
+    if len(set(raw)) != len(raw):
+        raise _err("effects", f"lists an effect twice: {list(raw)}")
+    return [e for e in EFFECTS if e in raw]
+
+
+def _check_effects_needed(objects: list[dict], media: list[dict], effects: list[str]) -> None:
+    """The effects the materials and media need are in ``effects``: specular materials need ``specular``,
+    translucent ones ``translucency``, media ``volume``."""
     for i, o in enumerate(objects):
         mat = o["material"]
         if mat["specular"] > 0 and "specular" not in effects:
@@ -496,6 +510,10 @@ def resolve_spec(spec: Mapping) -> dict:
     if media and "volume" not in effects:
         raise _err("media", "participating media need effect 'volume' in effects")
 
+
+def _resolve_effect_blocks(spec: Mapping, effects: list[str]) -> dict:
+    """The ``noise``, ``antialiasing`` and ``volume`` blocks: each filled with its defaults where its effect is
+    on, None where it is off (configuring a block whose effect is off is an error)."""
     blocks: dict = {}
     for key, effect, fields in (
         ("noise", "noise", {"std": 0.02}),
@@ -521,26 +539,4 @@ def resolve_spec(spec: Mapping) -> dict:
         blocks["antialiasing"]["samples"] = s
     if blocks["volume"] is not None:
         blocks["volume"]["steps"] = _number(blocks["volume"]["steps"], "volume.steps", lo=1, integer=True)
-
-    resolved = {
-        "name": name,
-        "description": description,
-        "seed": seed,
-        "effects": effects,
-        "ambient": ambient,
-        "background": bg,
-        "objects": objects,
-        "lights": lights,
-        "cameras": cameras,
-        "media": media,
-        **blocks,
-    }
-    # fog without bounds fills the objects' bounding sphere about the camera target
-    r_objects = bounding_radius(resolved, include_media=False)
-    for med in media:
-        if med["type"] == "fog" and med["bounds"] is None:
-            if med["sphere"]["center"] is None:
-                med["sphere"]["center"] = list(cameras["target"])
-            if med["sphere"]["radius"] is None:
-                med["sphere"]["radius"] = r_objects
-    return resolved
+    return blocks

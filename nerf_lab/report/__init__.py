@@ -107,7 +107,7 @@ def write_report(paths: list[Path], out: Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from nerf_lab.cli import exit_on_user_error
+    from nerf_lab.user_errors import exit_on_user_error
 
     parser = argparse.ArgumentParser(prog="python -m nerf_lab.report", description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run dirs or sweep dirs (multiruns/<...>)")

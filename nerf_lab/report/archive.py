@@ -38,7 +38,7 @@ def archive(paths: list[Path], out: Path) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from nerf_lab.cli import exit_on_user_error
+    from nerf_lab.user_errors import exit_on_user_error
 
     parser = argparse.ArgumentParser(prog="python -m nerf_lab.report.archive", description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run dirs or sweep dirs (multiruns/<...>)")

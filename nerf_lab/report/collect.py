@@ -10,7 +10,7 @@ from typing import Any
 from omegaconf import OmegaConf
 
 from nerf_lab.errors import UserInputError
-from nerf_lab.runs import read_metrics
+from nerf_lab.record import read_record, schema_has
 
 
 @dataclass
@@ -39,7 +39,11 @@ class Run:
         return self.metrics.get("status") == "ok"
 
     def value(self, key: str) -> Any:
-        """A dotted key of metrics.json (``quality.test.psnr``), or None."""
+        """A dotted key of an ok run's record (``quality.test.psnr``), or None where this run's record lacks
+        it; a key that :mod:`nerf_lab.record`'s schema does not have is a KeyError (the report asking for
+        something no run writes)."""
+        if not schema_has(key):
+            raise KeyError(f"{key}: not in the schema of a run's record (nerf_lab/record.py)")
         value: Any = self.metrics
         for part in key.split("."):
             value = value.get(part) if isinstance(value, dict) else None
@@ -64,7 +68,7 @@ def run_dirs(paths: list[Path]) -> list[Path]:
 
 
 def read_run(run_dir: Path) -> Run:
-    metrics = read_metrics(run_dir) or {"status": "missing", "error": "no metrics.json: the job did not finish"}
+    metrics = read_record(run_dir) or {"status": "missing", "error": "no metrics.json: the job did not finish"}
     hydra_file, overrides_file = run_dir / ".hydra" / "hydra.yaml", run_dir / ".hydra" / "overrides.yaml"
     overrides = [str(o) for o in OmegaConf.load(overrides_file)] if overrides_file.is_file() else []
     experiment, swept, order, params = None, [], 0, {}
@@ -161,8 +165,10 @@ def by_experiment(runs: list[Run]) -> dict[str, tuple[str, list[Run]]]:
     return named
 
 
-#: Overrides that say how a sweep ran its settings, not what a setting is: the seed, and how many seeds.
-SWEEP_ONLY_KEYS = ("seed", "seeds")
+#: Overrides that say how a sweep ran its settings, not what a setting is: the seed, how many seeds, and the
+#: list of budgets a budget or frontier sweep covers (each run's own budget is ``grid.budget``), so that one
+#: setting from sweeps of other budgets is one curve.
+SWEEP_ONLY_KEYS = ("seed", "seeds", "grid.budgets", "grid.frontier_budgets")
 #: Overrides whose value is a path: two spellings of one dir (relative to where the sweep ran, or absolute)
 #: are one setting.
 PATH_KEYS = ("data.root",)

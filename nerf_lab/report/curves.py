@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from nerf_lab.errors import UserInputError
-from nerf_lab.runs import read_metrics
+from nerf_lab.record import read_record
 
 
 @dataclass
@@ -57,7 +57,7 @@ def read_curve(run_dir: Path, label: str | None = None) -> Curve:
     if not points:
         raise UserInputError(f"{log}: no validation rows with val/psnr and time/train_step_s")
     test_psnr = test_minutes = steps = None
-    result = read_metrics(run_dir)
+    result = read_record(run_dir)
     if result is not None:
         if result.get("status") == "ok":
             test_psnr = result["quality"]["test"].get("psnr")
@@ -101,7 +101,7 @@ def markdown(curves: list[Curve], marks: tuple[float, ...] = (2.0, 5.0, 10.0)) -
 
 
 def main(argv: list[str] | None = None) -> int:
-    from nerf_lab.cli import exit_on_user_error
+    from nerf_lab.user_errors import exit_on_user_error
 
     parser = argparse.ArgumentParser(prog="python -m nerf_lab.report.curves", description=__doc__.split("\n\n")[0])
     parser.add_argument("runs", nargs="+", type=Path, help="run dirs (runs/<stamp> or multiruns/<stamp>/<n>)")

@@ -474,7 +474,7 @@ def test_nerf_compositing_of_true_densities_agrees_with_the_simulator():
     """Feed the NeRF compositing code the true density of a Gaussian blob, densely sampled along each
     pixel's ray: its opacity matches the simulator's closed-form alpha to 1e-3 over the whole image."""
     from nerf_lab.cameras import focal_from_fov, rays_from_pose
-    from nerf_lab.rendering import composite
+    from nerf_lab.volume_rendering import composite
 
     peak, s, res = 3.0, 0.25, 9
     spec = one_object_spec(

@@ -1,5 +1,5 @@
-"""Reading a finished run back: its recipe, its checkpoint and its system. ``render``, ``distill`` and
-``report`` all load runs through here.
+"""Reading a finished run back: its recipe, its checkpoint and its system. ``render`` and ``distill`` load
+runs through here (a run's metrics.json is read through :mod:`nerf_lab.record`).
 
 A run dir is what ``train.py`` wrote: ``.hydra/config.yaml`` (the recipe with every value actually used)
 and ``checkpoints/last.ckpt``.
@@ -146,16 +146,3 @@ def precision_context(precision: str | int | None, device: str = "cpu"):
     precision = str(precision or "32")
     plugin = MixedPrecision(precision, device) if precision in ("bf16-mixed", "16-mixed") else Precision()
     return plugin.forward_context()
-
-
-def read_metrics(run_dir: str | Path) -> dict | None:
-    """A run's metrics.json (``status`` ``ok`` or ``failed``), or None when the run has not written one."""
-    import json
-
-    path = Path(run_dir) / "metrics.json"
-    if not path.is_file():
-        return None
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as err:
-        raise UserInputError(f"{path}: not valid JSON ({err})") from None

@@ -1,0 +1,8 @@
+- seed=0
+- budget_setting=fast_occupancy
+- grid.budget=00\:00\:10\:00
+- experiment=budget
+- data=blender
+- data.root=../shared/data/mic
+- data.resolution=100
+- grid.budgets='00:00:05:00,00:00:10:00'
