@@ -1,0 +1,8 @@
+- data=colmap
+- data.root=data/room_colmap
+- model=hashgrid
+- trainer.max_steps=1000000
+- trainer.max_time=00\:00\:10\:00
+- scheduler.time_budget=00\:00\:10\:00
+- seed=1
+- data.scene_type=360
