@@ -19,6 +19,7 @@ Prints one row per run and, per setting, the mean over seeds with Welch's 95% in
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import math
 import re
@@ -68,9 +69,10 @@ def masked_psnr(render: np.ndarray, truth: np.ndarray, mask: np.ndarray) -> floa
     return 10.0 * math.log10(1.0 / max(mse, 1e-10))
 
 
+@functools.lru_cache(maxsize=4)
 def read_scene(scene_dir: Path) -> tuple[dict, dict[str, dict]]:
     """A scene the simulator wrote in the Blender format: its resolved spec and its train and test
-    transforms."""
+    transforms (read once for all the runs scored against it; not to be modified)."""
     if not (scene_dir / "scene.json").is_file():
         raise UserInputError(f"{scene_dir}: not a scene the simulator wrote in the Blender format (no scene.json; "
                              "python -m nerf_lab.simulate scene=NAME out=DIR writes one)")

@@ -27,6 +27,7 @@ real runs (every status) and the kept records under ``docs/runs/`` against the s
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import types
 import typing
@@ -365,6 +366,7 @@ def _found(value: Any) -> str:
     return _NAMES.get(type(value), type(value).__name__)
 
 
+@functools.lru_cache(maxsize=None)
 def schema_has(key: str, status: str = "ok") -> bool:
     """Whether the dotted ``key`` (``cost.rays_per_s``, ``quality.test.psnr``) names a place in the schema
     of ``status``'s records: what a reader of runs may ask for."""

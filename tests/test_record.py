@@ -58,7 +58,7 @@ def test_each_departure_from_the_schema_is_named_where_it_is(real_record):
     # what the schema allows: an integer where a number is asked for, null where it may be null, a field with a
     # default absent (records written before it)
     assert problems(lambda r: r["cost"].update(train_wall_s=12, peak_cuda_mb=None)) == []
-    assert problems(lambda r: r["cost"].pop("teacher_render_s", None) or r.pop("distill", None)) == []
+    assert problems(lambda r: r["cost"].pop("restarts_wall_s")) == []
     assert check_record([1, 2]) == ["expected a JSON object, found a list"]
 
 
