@@ -162,7 +162,7 @@ def _check_loss(problems: _Problems, key: str) -> None:
 
 def _check_field(problems: _Problems, field: str) -> None:
     """The arguments of the field at ``field`` (``system.coarse_field``, named ``model.field.*`` etc.) that
-    its constructor would refuse: NeRFField's and HashGridField's."""
+    its constructor would refuse: NeRFField's, HashGridField's and VoxelGridField's."""
     node = OmegaConf.select(problems.cfg, field)
     for size in ("width", "depth"):
         problems.check(f"{field}.{size}", _whole_at_least(1))
@@ -195,6 +195,14 @@ def _check_field(problems: _Problems, field: str) -> None:
         if geo == 0 and OmegaConf.select(problems.cfg, f"{field}.use_viewdirs", default=True) is False:
             problems.add(f"{field}.geo_features", geo, "a whole number >= 1 while use_viewdirs is false",
                          "the colour needs geometry features or the view direction")
+    if "levels" in node:  # the voxel grid (nerf_lab.voxels)
+        problems.check(f"{field}.aabb", _box)
+        problems.check(f"{field}.levels", lambda v: None if isinstance(v, (list, tuple, ListConfig)) and v and all(
+            isinstance(level, (list, tuple, ListConfig)) and len(level) == 3 and all(_is_whole(n) and n >= 2 for n in level)
+            for level in v) else "a list of [nx, ny, nz] vertex counts, each a whole number >= 2")
+        problems.check(f"{field}.sh_degree", lambda v: None if v in (0, 1, 2, 3) and _is_whole(v) else "0, 1, 2 or 3")
+        problems.check(f"{field}.tv_weight", lambda v: None if isinstance(v, (int, float)) and v >= 0 else "a number >= 0")
+        problems.check(f"{field}.tv_vertices", _whole_at_least(1))
 
 
 def check_values(cfg: DictConfig) -> None:

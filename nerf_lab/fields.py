@@ -162,6 +162,16 @@ def truncated_exp(x: Tensor) -> Tensor:
     return _TruncatedExp.apply(x)
 
 
+def every_sample(field: nn.Module, positions: Tensor, directions: Tensor) -> tuple[Tensor, Tensor]:
+    """A packed field's ``forward_packed`` at every sample of every ray: positions (R, S, 3), directions
+    (R, 3) -> rgb (R, S, 3), sigma (R, S)."""
+    assert positions.ndim == 3 and positions.shape[-1] == 3, f"positions: expected (R, S, 3), got {tuple(positions.shape)}"
+    n_rays, n_samples = positions.shape[:2]
+    ray_index = torch.arange(n_rays, device=positions.device).repeat_interleave(n_samples)
+    rgb, sigma = field.forward_packed(positions.reshape(-1, 3), directions, ray_index)
+    return rgb.reshape(n_rays, n_samples, 3), sigma.reshape(n_rays, n_samples)
+
+
 class HashGridField(nn.Module):
     """Instant-NGP's NeRF (Müller et al. 2022, §5.4): a multiresolution hash encoding of the position
     (``nerf_lab.hashgrid``) into a one-hidden-layer density MLP whose first output is the log-density and
@@ -248,14 +258,81 @@ class HashGridField(nn.Module):
 
     def forward(self, positions: Tensor, directions: Tensor) -> tuple[Tensor, Tensor]:
         """positions (R, S, 3), directions (R, 3) -> rgb (R, S, 3) in [0, 1], sigma (R, S) >= 0."""
-        assert positions.ndim == 3 and positions.shape[-1] == 3, f"positions: expected (R, S, 3), got {tuple(positions.shape)}"
-        n_rays, n_samples = positions.shape[:2]
-        ray_index = torch.arange(n_rays, device=positions.device).repeat_interleave(n_samples)
-        rgb, sigma = self.forward_packed(positions.reshape(-1, 3), directions, ray_index)
-        return rgb.reshape(n_rays, n_samples, 3), sigma.reshape(n_rays, n_samples)
+        return every_sample(self, positions, directions)
 
     def forward_packed(self, points: Tensor, directions: Tensor, ray_index: Tensor) -> tuple[Tensor, Tensor]:
         """points (N, 3), directions (R, 3), ray_index (N,) -> rgb (N, 3) in [0, 1], sigma (N,) >= 0."""
         sigma, features = self._geometry(points)
         view = self._view(directions)
         return self._rgb(features, None if view is None else view[ray_index]), sigma
+
+
+class VoxelGridField(nn.Module):
+    """A radiance field that is a grid and nothing else (DVGO, Sun et al. 2022; Plenoxels, Fridovich-Keil
+    et al. 2022): at each point the levels' trilinear interpolations (``nerf_lab.voxels``), summed, give a
+    log-density and, per colour channel, the coefficients of ``sh_degree`` spherical harmonics of the view
+    direction (degree 0: a colour that does not depend on it); density ``exp(raw + density_bias)``
+    (truncated as the hash grid's), colour the sigmoid of the harmonics' sum.
+
+    Positions are normalised to [0, 1]³ over ``aabb``; outside it the density is 0. The table starts at 0
+    (density ``exp(density_bias)`` everywhere, grey). ``tv_weight`` > 0: :meth:`regularization` is
+    Plenoxels' total variation over ``tv_vertices`` random vertices a step, times that weight.
+    """
+
+    def __init__(self, aabb: Sequence[float] = (-1.0, -1.0, -1.0, 1.0, 1.0, 1.0),
+                 levels: Sequence[Sequence[int]] = ((64, 48, 32), (256, 192, 64)), sh_degree: int = 0,
+                 use_viewdirs: bool = True, density_bias: float = -2.0, tv_weight: float = 0.0,
+                 tv_vertices: int = 65536) -> None:
+        super().__init__()
+        from nerf_lab.occupancy import checked_box
+        from nerf_lab.voxels import checked_levels, vertex_count
+
+        if sh_degree not in (0, 1, 2, 3):
+            raise UserInputError(f"VoxelGridField: sh_degree must be 0, 1, 2 or 3, got {sh_degree!r}")
+        if tv_weight < 0 or tv_vertices < 1:
+            raise UserInputError(f"VoxelGridField: need tv_weight >= 0 and tv_vertices >= 1, got {tv_weight}, {tv_vertices}")
+        self.register_buffer("aabb", torch.tensor(checked_box(aabb), dtype=torch.float32), persistent=False)
+        self.shapes = checked_levels(levels)
+        self.n_harmonics = (sh_degree + 1) ** 2 if use_viewdirs else 1
+        self.density_bias, self.tv_weight, self.tv_vertices = float(density_bias), float(tv_weight), int(tv_vertices)
+        self.table = nn.Parameter(torch.zeros(vertex_count(self.shapes), 1 + 3 * self.n_harmonics))
+        self.table.no_weight_decay = True
+
+    def _raw(self, points: Tensor) -> tuple[Tensor, Tensor]:
+        """(N, 3) positions -> raw values (N, 1 + 3·harmonics) and whether each lies in the box (N,)."""
+        from nerf_lab.occupancy import box_coordinates
+        from nerf_lab.voxels import interpolate
+
+        unit, inside = box_coordinates(points, self.aabb)
+        return interpolate(unit, self.table, self.shapes), inside
+
+    def _sigma(self, raw: Tensor, inside: Tensor) -> Tensor:
+        return truncated_exp(raw[:, 0] + self.density_bias) * inside
+
+    def density(self, positions: Tensor) -> Tensor:
+        """(..., 3) positions -> (...) densities, float32, >= 0."""
+        raw, inside = self._raw(positions.reshape(-1, 3))
+        return self._sigma(raw, inside).reshape(positions.shape[:-1])
+
+    def forward(self, positions: Tensor, directions: Tensor) -> tuple[Tensor, Tensor]:
+        """positions (R, S, 3), directions (R, 3) -> rgb (R, S, 3) in [0, 1], sigma (R, S) >= 0."""
+        return every_sample(self, positions, directions)
+
+    def forward_packed(self, points: Tensor, directions: Tensor, ray_index: Tensor) -> tuple[Tensor, Tensor]:
+        """points (N, 3), directions (R, 3), ray_index (N,) -> rgb (N, 3) in [0, 1], sigma (N,) >= 0."""
+        raw, inside = self._raw(points)
+        coefficients = raw[:, 1:].reshape(-1, 3, self.n_harmonics)
+        if self.n_harmonics == 1:
+            return torch.sigmoid(coefficients[..., 0]), self._sigma(raw, inside)
+        from nerf_lab.hashgrid import _SH_C0, spherical_harmonics
+
+        basis = spherical_harmonics(directions)[:, : self.n_harmonics] / _SH_C0  # (R, K), the constant term 1
+        return torch.sigmoid((coefficients * basis[ray_index][:, None, :]).sum(-1)), self._sigma(raw, inside)
+
+    def regularization(self, generator: torch.Generator | None = None) -> Tensor | None:
+        """``tv_weight`` × the total variation over ``tv_vertices`` random vertices (() tensor), or None at 0."""
+        if self.tv_weight == 0:
+            return None
+        from nerf_lab.voxels import total_variation
+
+        return self.tv_weight * total_variation(self.table, self.shapes, self.tv_vertices, generator)

@@ -4,7 +4,7 @@ As nerfacc's ``OccupancyGrid`` estimator (Li et al. 2023) does: every ``update_e
 grid evaluates the field's density at one random point in each of a set of cells — every cell during the
 first ``warmup_steps`` steps, afterwards a random quarter of all cells and a random quarter of the
 occupied ones — and keeps, per cell, the running maximum of that density's opacity over one sample
-interval, decayed by ``decay`` at each visit. A cell is occupied while its value exceeds the smaller of
+interval, decayed by ``decay`` at each visit. A cell is occupied while its value is at least the smaller of
 ``threshold`` and the grid's mean (so that a field dense nowhere yet still keeps its densest cells).
 From its first update on, samples that fall in an unoccupied cell (or outside the box) are dropped before
 the field is evaluated (:func:`evaluate_field`), in training and in rendering; they count as density 0.
@@ -133,7 +133,9 @@ class OccupancyGrid(nn.Module):
                            for i in range(0, points.shape[0], self.chunk)])
         opacity = -torch.expm1(-sigma.clamp_min(0.0) * self.step_size)
         self.values[cells] = torch.maximum(self.values[cells] * self.decay, opacity.nan_to_num(1.0))
-        self.occupied.copy_(self.values > min(float(self.values.mean()), self.threshold))
+        # at least as opaque as the cut: a field of one density everywhere (a grid that starts constant) keeps
+        # every cell, where "above its mean" would keep none and the field could never learn again
+        self.occupied.copy_(self.values >= min(float(self.values.mean()), self.threshold))
         self.skipping.fill_(True)
         return True
 

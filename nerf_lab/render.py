@@ -92,20 +92,22 @@ def path_cameras(cfg, kind: str, n_frames: int) -> tuple[Tensor, Tensor, int, in
 def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, out_dir: str | Path,
                 precision: str | None = None) -> dict:
     """Render a camera path: ``frame_<k>_rgb.png`` and ``frame_<k>_depth.png`` per pose, ``path.gif``
-    (rgb | depth), ``poses.json``; returns a summary (frames, seconds per frame, the files)."""
+    (rgb | depth), ``poses.json``; returns a summary (frames, seconds and field evaluations per ray per frame,
+    the files)."""
     from tqdm import tqdm
 
     from nerf_lab.files import write_text_atomically
     from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_gif, save_png
 
     out_dir = Path(out_dir)
-    renders, seconds = [], []
+    renders, seconds, samples = [], [], []
     for pose in tqdm(poses, desc="path", unit="frame", leave=False):
         origins, directions = rays_from_pose(pose, height, width, camera)
         start = time.perf_counter()
         with precision_context(precision, system.device.type):
             out = system.render_views(origins.to(system.device), directions.to(system.device))
         seconds.append(round(time.perf_counter() - start, 3))
+        samples.append(round(float(out["samples_per_ray"]), 2))
         renders.append({k: v.float().cpu() for k, v in out.items() if k in ("rgb", "depth", "opacity")})
     hits = torch.cat([r["depth"][r["opacity"] > 0.5] for r in renders])
     depth_range = (float(hits.min()), float(hits.max())) if hits.numel() else (system.sampling.near, system.sampling.far)
@@ -122,7 +124,7 @@ def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, 
                              for k, pose in enumerate(poses.to(torch.float64))]}
     write_text_atomically(out_dir / "poses.json", json.dumps(poses_json, indent=1))
     summary = {"frames": len(renders), "size": [height, width], "seconds_per_frame": seconds,
-               "seconds_total": round(sum(seconds), 3), "depth_png_range": list(depth_range),
+               "seconds_total": round(sum(seconds), 3), "samples_per_ray": samples, "depth_png_range": list(depth_range),
                "precision": str(precision or "32"), "video": "path.gif", "poses": "poses.json"}
     write_text_atomically(out_dir / "path.json", json.dumps(summary, indent=1))
     return summary

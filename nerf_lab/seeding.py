@@ -8,7 +8,7 @@ import os
 MASK64 = (1 << 64) - 1
 
 #: the streams drawn per step, one seed each
-RAY_ORDER, PRECROP_RAYS, STEP_JITTER, OCCUPANCY_CELLS = 1, 2, 3, 4
+RAY_ORDER, PRECROP_RAYS, STEP_JITTER, OCCUPANCY_CELLS, REGULARIZED_VERTICES = 1, 2, 3, 4, 5
 
 
 def run_seed() -> int:

@@ -19,7 +19,7 @@ from nerf_lab.lightning_private import attached_trainer
 from nerf_lab.volume_rendering import LAST_DELTA, RaySamplingConfig, render_image, render_rays
 # old run recipes name the schedule nerf_lab.system.exponential_decay: it is still found here
 from nerf_lab.schedules import exponential_decay, max_time_seconds, warmup_factor  # noqa: F401
-from nerf_lab.seeding import OCCUPANCY_CELLS, STEP_JITTER, derived_seed, run_seed
+from nerf_lab.seeding import OCCUPANCY_CELLS, REGULARIZED_VERTICES, STEP_JITTER, derived_seed, run_seed
 from nerf_lab.visualize import save_depth_png, save_gif, save_png
 
 log = logging.getLogger(__name__)
@@ -226,6 +226,7 @@ class NeRFSystem(pl.LightningModule):
         starts = list(range(0, n_rays, step_rows))
         loss = self.loss_for(batch)
         tally = StepTally(logged={}, fine_sse=torch.zeros((), device=self.device))
+        self._regularize(step, distributed, tally)
         terms: dict[str, Tensor] = {}
         last_pass = None  # under DDP: the last micro-batch, whose backward (the gradient all-reduce) waits for every rank
         for k, start in enumerate(starts):
@@ -246,6 +247,22 @@ class NeRFSystem(pl.LightningModule):
         if distributed:
             self._finish_distributed(batch, tally, last_pass, list(terms))
         return tally
+
+    def _regularize(self, step: int, distributed: bool, tally: StepTally) -> None:
+        """The backward of the rendering field's own regularization (a voxel grid's total variation), once a
+        step, where it has one: logged as ``train/loss/regularization``. Its vertices are a function of
+        (seed, step), so every DDP rank adds the same gradient (kept by the all-reduce's mean)."""
+        field = self.fine_field if self.fine_field is not None else self.coarse_field
+        if not hasattr(field, "regularization"):
+            return
+        generator = torch.Generator().manual_seed(derived_seed(run_seed(), REGULARIZED_VERTICES, step))
+        penalty = field.regularization(generator)
+        if penalty is None:
+            return
+        if bool(torch.isfinite(penalty)):  # a non-finite one shows in the gradient's norm and skips the step
+            tally.logged["regularization"] = penalty.detach()
+        with self._local_gradients(distributed):
+            self.manual_backward(penalty)
 
     def _micro_batch_terms(self, batch: Mapping[str, Tensor], rows: slice,
                            loss: nn.Module) -> tuple[dict[str, Tensor], dict[str, Tensor]]:

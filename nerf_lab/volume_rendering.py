@@ -112,7 +112,12 @@ class RaySamplingConfig:
         return contract(points) if self.contract else points
 
     def last_interval(self, t: Tensor) -> float | Tensor:
-        """The last interval's length for sorted samples ``t`` (n_rays, n_samples): a float or (n_rays,)."""
+        """The last interval's length for sorted samples ``t`` (n_rays, n_samples): a float or (n_rays,). In
+        NDC it reaches t = 1, which is at infinity, whatever ``last_delta`` says: nothing lies beyond, every ray
+        ends on the scene (NeRF's LLFF scenes; on fern a 2-minute voxel grid's test PSNR 19.18 -> 19.68 dB,
+        docs/captures.md)."""
+        if self.ndc is not None:
+            return LAST_DELTA
         return self.last_delta if self.last_delta is not None else (self.far - t[:, -1]).clamp_min(0.0)
 
     def sample_rays(self, origins: Tensor, directions: Tensor) -> tuple[Tensor, Tensor, Tensor | None]:

@@ -168,6 +168,12 @@ BAD_VALUES = [
     (["model=hashgrid", "model.field.color_width=0"], "model.field.color_width=0: expected a whole number >= 1"),
     (["model=hashgrid", "model.field.geo_features=0", "model.field.use_viewdirs=false"],
      "model.field.geo_features=0: expected a whole number >= 1 while use_viewdirs is false (the colour needs"),
+    (["model=voxels", "model.field.levels=[[4,4,1]]"],
+     "model.field.levels=[[4, 4, 1]]: expected a list of [nx, ny, nz] vertex counts, each a whole number >= 2"),
+    (["model=voxels", "model.field.levels=[4,4,4]"], "model.field.levels=[4, 4, 4]: expected a list of [nx, ny, nz]"),
+    (["model=voxels", "model.field.sh_degree=4"], "model.field.sh_degree=4: expected 0, 1, 2 or 3"),
+    (["model=voxels", "model.field.tv_weight=-1"], "model.field.tv_weight=-1: expected a number >= 0"),
+    (["model=voxels", "model.field.tv_vertices=0"], "model.field.tv_vertices=0: expected a whole number >= 1"),
     # the background colour
     (["data.background=[2,0,0]"], "data.background=[2, 0, 0]: expected auto or [r, g, b], 3 numbers in [0, 1]"),
     (["data.background=[1,1]"], "data.background=[1, 1]: expected auto or [r, g, b], 3 numbers in [0, 1]"),

@@ -52,32 +52,38 @@ def test_the_image_plane_fills_the_ndc_square():
 
 
 class _ConstantDensity(torch.nn.Module):
-    """Density ``sigma`` and colour ``rgb`` everywhere."""
+    """Density ``sigma`` and colour ``rgb`` everywhere, or only in front of NDC's ``z_below`` (z = -1 is the
+    near plane, z = 1 infinity)."""
 
-    def __init__(self, sigma: float, rgb=(0.2, 0.5, 0.8)):
+    def __init__(self, sigma: float, rgb=(0.2, 0.5, 0.8), z_below: float = math.inf):
         super().__init__()
-        self.sigma, self.rgb = sigma, torch.tensor(rgb)
+        self.sigma, self.rgb, self.z_below = sigma, torch.tensor(rgb), z_below
 
     def forward(self, points, directions):
-        return self.rgb.expand(*points.shape[:-1], 3), torch.full(points.shape[:-1], self.sigma)
+        return self.rgb.expand(*points.shape[:-1], 3), self.density(points)
 
     def density(self, points):
-        return torch.full(points.shape[:-1], self.sigma)
+        return torch.where(points[..., 2] < self.z_below, self.sigma, 0.0)
 
 
 def test_rendering_in_ndc_measures_intervals_along_the_ndc_ray():
-    """A constant density over NDC's [0, 1] with the last interval ending at far absorbs
-    1 - exp(-sigma |d'| (far - t_0)) of each ray (NeRF's dists * |rays_d|; t_0 = 1/32, the first of 16 bin
-    centres); depth is in units of t, inside [0, 1]."""
+    """A density over the front half of NDC's [0, 1] (its z < 0: t < 1/2, the first 8 of 16 bin centres)
+    absorbs 1 - exp(-sigma |d'| 8/16) of each ray (NeRF's dists * |rays_d|); depth is in units of t, inside
+    [0, 1]. A density everywhere absorbs all of every ray: the last interval reaches t = 1, infinity,
+    whatever ``last_delta`` says."""
     origins, directions = _forward_rays(64, seed=1)
     origins, directions = origins.float(), directions.float()
     sampling = RaySamplingConfig(n_coarse=16, n_fine=0, near=0.0, far=1.0, last_delta=None, ndc=NDC)
-    out = render_rays(_ConstantDensity(0.7), None, origins, directions, sampling, background=None, perturb=False)
+    out = render_rays(_ConstantDensity(0.7, z_below=0.0), None, origins, directions, sampling, background=None,
+                      perturb=False)
     _, d_ndc = NDC.rays(origins, directions)
-    expected = 1 - torch.exp(-0.7 * d_ndc.norm(dim=-1) * (1 - 1 / 32))
+    expected = 1 - torch.exp(-0.7 * d_ndc.norm(dim=-1) * 8 / 16)
     torch.testing.assert_close(out["opacity"], expected, rtol=1e-5, atol=1e-6)
-    assert bool((out["depth"] >= 0).all() and (out["depth"] <= 1).all())
+    assert bool((out["depth"] >= 0).all() and (out["depth"] <= 0.5).all())
     torch.testing.assert_close(out["rgb"], expected[:, None] * torch.tensor([0.2, 0.5, 0.8]), rtol=1e-5, atol=1e-6)
+    everywhere = render_rays(_ConstantDensity(0.01), None, origins, directions, sampling, torch.ones(3), perturb=False)
+    torch.testing.assert_close(everywhere["opacity"], torch.ones(64))
+    torch.testing.assert_close(everywhere["rgb"], torch.tensor([0.2, 0.5, 0.8]).expand(64, 3))
 
 
 def test_world_space_rendering_is_unchanged_without_ndc():

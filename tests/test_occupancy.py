@@ -65,6 +65,16 @@ def test_the_grid_marks_the_cells_of_a_sphere_and_no_others():
     assert 0.8 * ball < grid.occupied_fraction() < 1.6 * ball
 
 
+@pytest.mark.parametrize("density", [0.0, 0.135])
+def test_a_field_of_one_density_everywhere_keeps_every_cell(density):
+    # a voxel grid starts constant: a cut "above the mean" kept no cell, every sample was dropped and the
+    # field, with no gradient, could never learn again
+    grid = OccupancyGrid((-1, -1, -1, 1, 1, 1), resolution=8, update_every=1, warmup_steps=4, step_size=0.03)
+    for step in range(6):
+        grid.update(step, lambda points: torch.full(points.shape[:1], density))
+    assert grid.active and grid.occupied.all()
+
+
 def test_skipping_empty_cells_changes_the_render_by_little_and_evaluates_fewer_samples():
     """A cell that the ball barely enters can be missed by the grid's one random point per visit: a ray
     grazing it loses that sliver. Stated tolerance: mean colour change < 1e-3, the worst ray's < 0.05."""

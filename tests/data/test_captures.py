@@ -101,6 +101,8 @@ def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, 
         summary = json.loads((out / "path.json").read_text())
         poses = json.loads((out / "poses.json").read_text())
         assert summary["frames"] == 3 and len(poses["frames"]) == 3 and (out / "path.gif").stat().st_size > 0
+        n_samples = 2 * cfg.model.n_coarse + cfg.model.n_fine  # both passes: the fine one re-evaluates the coarse depths
+        assert len(summary["samples_per_ray"]) == 3 and all(0 < s <= n_samples for s in summary["samples_per_ray"])
         assert sorted(p.name for p in out.glob("frame_*_rgb.png")) == [f"frame_00{k}_rgb.png" for k in range(3)]
         assert poses["w"] == 16 and poses["fl_x"] > 0
 
@@ -122,7 +124,7 @@ def test_a_forward_facing_capture_is_read_as_one_and_trains_in_ndc_with_the_hash
     capture = read_llff(simulated_captures["forward_llff"])
     assert capture.scene_type == "forward"
     cfg = compose_train(["model=hashgrid", "debug=fast", "data=llff", f"data.root={simulated_captures['forward_llff']}",
-                         "trainer.max_steps=30", "data.batch_size=256", "model.micro_batch=256",
+                         "trainer.max_steps=100", "data.batch_size=256", "model.micro_batch=256",
                          "system.lpips_nets=[]", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
     metrics, built = train(cfg)
     assert metrics["status"] == "ok"
