@@ -304,6 +304,9 @@ PRE_CHECKED = {
     "nerf_lab/hashgrid.py HashEncoding.__init__ #1": ["model=hashgrid", "model.field.n_features=0"],
     "nerf_lab/hashgrid.py HashEncoding.__init__ #2": ["model=hashgrid", "model.field.method=foo"],
     "nerf_lab/data/datamodule.py NeRFDataModule.__init__ #2": ["data.batch_mode=foo"],
+    "nerf_lab/voxels.py checked_levels #1": ["model=voxels", "model.field.levels=[[4,4,1]]"],
+    "nerf_lab/fields.py VoxelGridField.__init__ #1": ["model=voxels", "model.field.sh_degree=4"],
+    "nerf_lab/fields.py VoxelGridField.__init__ #2": ["model=voxels", "model.field.tv_vertices=0"],
 }
 
 

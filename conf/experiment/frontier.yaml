@@ -3,6 +3,7 @@
 # each at the same wall-clock budgets (grid.frontier_budgets: 2 and 5 minutes at scale=cpu), the lr decay
 # following the clock as in experiment=budget. The report's PSNR-against-time plot draws the frontier.
 #   python train.py -m experiment=frontier [seeds=3] [scale=paper] [data=blender data.root=...]
+# frontier_setting=mlp,mlp_occupancy,hashgrid,voxels adds the voxel grid (model=voxels)
 defaults:
   - /scale: cpu
   - /frontier_setting: mlp

@@ -73,7 +73,7 @@ def test_an_orbit_is_360_and_trains_contracted_a_forward_rig_in_ndc(simulated_ca
 
 @pytest.mark.parametrize("name", [pytest.param("blender", marks=pytest.mark.slow), "llff", "colmap",
                                   pytest.param("nerfstudio", marks=pytest.mark.slow)])
-def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, scene_cache):
+def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, scene_cache, monkeypatch):
     """40 steps of model=small on the same 16-px scene from each layout: every run finishes with finite
     metrics; the readers' runs (the same pixels and rays, in their normalised worlds, black background,
     the 360 handling) stay within a few dB of the Blender run's PSNR (one seed: a sanity bound, not a
@@ -95,6 +95,10 @@ def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, 
     if name in ("llff", "colmap"):  # the render CLI's camera paths on the run: a spiral (forced) and an orbit
         from nerf_lab.render import main
 
+        import nerf_lab.allocator
+
+        calls = []  # the render sets up memory as the run's training did (its allocator)
+        monkeypatch.setattr(nerf_lab.allocator, "keep_freed_memory", lambda **kw: calls.append(kw) or True)
         kind = "spiral" if name == "llff" else "orbit"
         out = tmp_path / kind
         assert main([str(tmp_path / "run"), "--path", kind, "--frames", "3", "--out", str(out)]) == 0
@@ -105,6 +109,7 @@ def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, 
         assert len(summary["samples_per_ray"]) == 3 and all(0 < s <= n_samples for s in summary["samples_per_ray"])
         assert sorted(p.name for p in out.glob("frame_*_rgb.png")) == [f"frame_00{k}_rgb.png" for k in range(3)]
         assert poses["w"] == 16 and poses["fl_x"] > 0
+        assert len(calls) == 1
 
 
 def test_a_capture_dir_that_holds_nothing_readable_is_one_line_naming_it(tmp_path):
