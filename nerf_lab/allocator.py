@@ -43,3 +43,12 @@ def keep_freed_memory(mmap_threshold_mb: int = GLIBC_MMAP_THRESHOLD_MAX_MB, trim
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     trim = min(trim_threshold_mb * 2**20, 2**31 - 1)
     return bool(mallopt(M_MMAP_THRESHOLD, mmap_threshold_mb * 2**20)) and bool(mallopt(M_TRIM_THRESHOLD, trim))
+
+
+def apply_run_setting(cfg) -> None:
+    """Apply a run config's ``allocator`` (a ``_target_`` node, normally :func:`keep_freed_memory`; null: malloc
+    as it is): what training does before it builds anything, and the render command before it renders."""
+    if cfg.get("allocator") is not None:
+        from hydra.utils import call
+
+        call(cfg.allocator)

@@ -24,6 +24,7 @@ from pathlib import Path
 import torch
 from torch import Tensor
 
+from nerf_lab.allocator import apply_run_setting
 from nerf_lab.cameras import focal_from_fov, rays_from_pose
 from nerf_lab.user_errors import exit_on_user_error
 from nerf_lab.data.blender import read_transforms
@@ -130,16 +131,6 @@ def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, 
     return summary
 
 
-def as_trained(cfg) -> None:
-    """Set up this process's memory as the run's training did (its ``allocator``: glibc keeps freed
-    activation blocks instead of page-faulting them in again), so that a render's time is the test pass's
-    (a 12-frame spiral of the CPU preset on fern: 6.77 s a frame without, 6.48 with; docs/captures.md)."""
-    if cfg.get("allocator") is not None:
-        from hydra.utils import call
-
-        call(cfg.allocator)
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m nerf_lab.render", description=__doc__.split("\n\n")[0])
     parser.add_argument("run", help="a run dir written by train.py (holds .hydra/ and checkpoints/), or a .ckpt inside one")
@@ -161,7 +152,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--frames must be >= 1, got {args.frames}")
         with exit_on_user_error():
             system, cfg, ckpt = load_system(args.run, args.checkpoint)
-            as_trained(cfg)
+            apply_run_setting(cfg)  # memory set up as training did, so that a render's time is the test pass's
             run_dir = Path(cfg.paths.output_dir)
             out = args.out or run_dir / "novel_views" / args.path
             precision = str(cfg.trainer.get("precision") or "32") if args.precision == "run" else "32"
@@ -174,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     with exit_on_user_error():
         meta = read_transforms(args.poses)  # a bad poses file fails before the run is loaded
         system, cfg, ckpt = load_system(args.run, args.checkpoint)
-        as_trained(cfg)
+        apply_run_setting(cfg)
         run_dir = Path(cfg.paths.output_dir)
         width = args.width or meta.get("w") or _training_width(run_dir)  # None: an interrupted run, no size
         height = args.height or meta.get("h") or width

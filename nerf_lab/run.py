@@ -192,8 +192,9 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
     recipe = Path(cfg.paths.output_dir) / ".hydra" / "config.yaml"
     if recipe.is_file() and rank_zero:  # the run's recipe holds the values actually used
         OmegaConf.save(cfg, recipe)
-    if cfg.get("allocator") is not None:
-        hydra.utils.call(cfg.allocator)
+    from nerf_lab.allocator import apply_run_setting
+
+    apply_run_setting(cfg)
     preprocess = hydra.utils.instantiate(cfg.preprocess) if cfg.get("preprocess") else None
     datamodule = hydra.utils.instantiate(cfg.data, preprocess=preprocess)
     datamodule.prepare_data()

@@ -250,8 +250,9 @@ class NeRFSystem(pl.LightningModule):
 
     def _regularize(self, step: int, distributed: bool, tally: StepTally) -> None:
         """The backward of the rendering field's own regularization (a voxel grid's total variation), once a
-        step, where it has one: logged as ``train/loss/regularization``. Its vertices are a function of
-        (seed, step), so every DDP rank adds the same gradient (kept by the all-reduce's mean)."""
+        step, where it has one: logged as ``train/loss/regularization`` (in one process; under DDP the step's
+        reduced log holds the loss terms only). Its vertices are a function of (seed, step), so every DDP rank
+        adds the same gradient (kept by the all-reduce's mean)."""
         field = self.fine_field if self.fine_field is not None else self.coarse_field
         if not hasattr(field, "regularization"):
             return

@@ -117,4 +117,4 @@ def test_a_few_voxel_training_steps_lower_the_loss_with_total_variation():
         optimizer.step()
         losses.append(float(loss.detach()))
     assert all(torch.isfinite(torch.tensor(losses))) and losses[-1] < 0.2 * losses[0]
-    assert VoxelGridField(tv_weight=0.0).regularization() is None
+    assert VoxelGridField(levels=[[2, 2, 2]], tv_weight=0.0).regularization() is None
