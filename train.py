@@ -10,16 +10,16 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
-from nerf_lab.resolvers import register_resolvers
+from nerf_lab.training.resolvers import register_resolvers
 
 register_resolvers()
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
-    from nerf_lab.user_errors import exit_on_user_error
-    from nerf_lab.launchers import share_threads
-    from nerf_lab.run import launched_rank_zero, resume_config, run_or_record_failure
+    from nerf_lab.tools.user_errors import exit_on_user_error
+    from nerf_lab.training.launchers import share_threads
+    from nerf_lab.training.run import launched_rank_zero, resume_config, run_or_record_failure
 
     hydra_cfg = HydraConfig.get()
     with exit_on_user_error():
@@ -35,7 +35,7 @@ def main(cfg: DictConfig) -> float | None:
 
 def command_line() -> None:
     """What ``python train.py ...`` runs (``sys.argv``): the group choices checked, then Hydra's main."""
-    from nerf_lab.user_errors import check_group_choices, check_sweep_values, exit_on_user_error
+    from nerf_lab.tools.user_errors import check_group_choices, check_sweep_values, exit_on_user_error
 
     with exit_on_user_error():  # loss=l1, seeds=0: one line before Hydra's several-line message
         check_group_choices(sys.argv[1:], Path(__file__).resolve().parent / "conf")

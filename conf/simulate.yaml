@@ -1,5 +1,5 @@
-# python -m nerf_lab.simulate scene=<name> out=<dir> [format=llff|colmap|nerfstudio]   (any scene.* key can be overridden)
-# python -m nerf_lab.simulate contact_sheet=docs/scenes.png   (one view of every conf/scene/*.yaml)
+# python -m nerf_lab.tools.simulate scene=<name> out=<dir> [format=llff|colmap|nerfstudio]   (any scene.* key can be overridden)
+# python -m nerf_lab.tools.simulate contact_sheet=docs/scenes.png   (one view of every conf/scene/*.yaml)
 defaults:
   - scene: default
   - _self_

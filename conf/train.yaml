@@ -24,7 +24,7 @@ seed: 0
 # seeds=K in a sweep of an experiment: every setting with seeds 0 ... K-1 (the report gives mean ± std)
 seeds: 1
 # torch threads of each run: auto gives each job of a parallel sweep its share of the cores (usable cores //
-# hydra.launcher.n_jobs under joblib, cpus_per_task under submitit; nerf_lab/launchers.py) and leaves a
+# hydra.launcher.n_jobs under joblib, cpus_per_task under submitit; nerf_lab/training/launchers.py) and leaves a
 # single run torch's default (all cores); a whole number sets every run's; null never touches them
 threads: auto
 # A previous run's checkpoint (e.g. runs/<stamp>/checkpoints/last.ckpt): the run resumes at its step with
@@ -33,6 +33,6 @@ ckpt_path: null
 # glibc malloc keeps freed activation blocks for reuse (+6-28% train rays/s here, docs/performance.md: Performance);
 # allocator=null leaves malloc as it is.
 allocator:
-  _target_: nerf_lab.allocator.keep_freed_memory
+  _target_: nerf_lab.training.allocator.keep_freed_memory
   mmap_threshold_mb: 32
   trim_threshold_mb: 1024

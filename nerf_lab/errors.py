@@ -64,7 +64,7 @@ def note_reported(err: BaseException, printed: str) -> None:
 
 
 def _command_words(argv: list[str]) -> list[str]:
-    """``python train.py ...`` / ``python -m nerf_lab.render ...`` for ``sys.argv``, each word shell-quoted."""
+    """``python train.py ...`` / ``python -m nerf_lab.tools.render ...`` for ``sys.argv``, each word shell-quoted."""
     import shlex
 
     script = Path(argv[0]) if argv else Path("?")

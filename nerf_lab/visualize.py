@@ -45,6 +45,32 @@ def save_gif(path: str | Path, frames: Sequence[Tensor], fps: float = 15.0) -> N
     write_atomically(Path(path), lambda p: iio.imwrite(p, stack, extension=".gif", duration=1000.0 / fps, loop=0))
 
 
+def save_test_renders(directory: str | Path, renders: Sequence[tuple[int, dict[str, Tensor]]],
+                      depth_range: tuple[float, float]) -> None:
+    """Each tested view's pictures in ``directory``: ``r_<view>_rgb.png``, ``_depth.png`` (colour-mapped over
+    ``depth_range``), ``_opacity.png`` and ``_gt.png`` (the image it was scored against, for reports).
+    ``renders``: (view index, {"rgb" (H, W, 3), "depth" (H, W), "opacity" (H, W), "gt" (H, W, 3)})."""
+    directory = Path(directory)
+    for view, out in renders:
+        stem = f"r_{view}"
+        save_png(directory / f"{stem}_rgb.png", out["rgb"])
+        save_depth_png(directory / f"{stem}_depth.png", out["depth"], out["opacity"], depth_range)
+        save_png(directory / f"{stem}_opacity.png", out["opacity"])
+        save_png(directory / f"{stem}_gt.png", out["gt"])
+
+
+def save_turntable(path: str | Path, render_pose, poses: Sequence[Tensor], depth_range: tuple[float, float]) -> None:
+    """A GIF of ``render_pose(pose)`` (a dict with ``rgb`` (H, W, 3), ``depth`` and ``opacity`` (H, W)) at each of
+    ``poses``, each frame the colour beside its colour-mapped depth."""
+    from tqdm import tqdm
+
+    frames = []
+    for pose in tqdm(poses, desc="turntable", unit="frame", leave=False):
+        out = render_pose(pose)
+        frames.append(torch.cat([out["rgb"].cpu(), depth_to_rgb(out["depth"].cpu(), out["opacity"].cpu(), depth_range)], dim=1))
+    save_gif(path, frames)
+
+
 def save_figure(fig, path: str | Path) -> None:
     """Save a matplotlib figure (format from the suffix), atomically."""
     path = Path(path)

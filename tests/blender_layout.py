@@ -9,7 +9,7 @@ import imageio.v3 as iio
 import numpy as np
 import torch
 
-from nerf_lab.cameras import focal_from_fov, orbit_poses, rays_from_pose
+from nerf_lab.engine.cameras import focal_from_fov, orbit_poses, rays_from_pose
 
 CAMERA_ANGLE_X = 0.6911112070083618  # the Blender scenes' value
 

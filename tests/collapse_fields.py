@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from torch import Tensor
 
-from nerf_lab.fields import NeRFField
+from nerf_lab.engine.fields import NeRFField
 
 
 class ZeroDensityField(NeRFField):

@@ -33,7 +33,7 @@ def python_ctrl_c_handler():
 
 @pytest.fixture(autouse=True)
 def records_fit_the_schema(request):
-    """Every metrics.json a test's runs leave in its tmp_path fits ``nerf_lab.record``'s schema, whatever the
+    """Every metrics.json a test's runs leave in its tmp_path fits ``nerf_lab.training.record``'s schema, whatever the
     status (ok, stopped, interrupted, failed): the schema is checked against every real run the suite makes.
     A test that writes records by hand that are not meant to fit is marked ``records_by_hand``."""
     tmp = request.getfixturevalue("tmp_path") if "tmp_path" in request.fixturenames else None
@@ -42,7 +42,7 @@ def records_fit_the_schema(request):
         return
     import json
 
-    from nerf_lab.record import check_record
+    from nerf_lab.training.record import check_record
 
     for path in sorted(tmp.rglob("metrics.json")):
         try:
@@ -50,7 +50,7 @@ def records_fit_the_schema(request):
         except ValueError:
             pytest.fail(f"{path}: a run left a metrics.json that is not JSON")
         problems = check_record(record)
-        assert not problems, f"{path.relative_to(tmp)} does not fit nerf_lab/record.py's schema: {problems[:5]}"
+        assert not problems, f"{path.relative_to(tmp)} does not fit nerf_lab/training/record.py's schema: {problems[:5]}"
 
 
 def made_up_ok_record(seed: int = 0, psnr: float = 25.0) -> dict:
@@ -105,7 +105,7 @@ def tiny_cfg(tmp_path, scene_cache) -> DictConfig:
 def run_with_recipe(overrides: list[str], out: Path, scene_cache: Path) -> dict:
     """A run as train.py makes it, with its recipe in ``.hydra/config.yaml`` (what ``load_system`` and a
     distillation's teacher read): ``{"metrics": ..., "system": ..., "trainer": ..., ...}``."""
-    from nerf_lab.run import train
+    from nerf_lab.training.run import train
 
     cfg = compose_train([*overrides, f"paths.cache_dir={scene_cache}"], out)
     (out / ".hydra").mkdir(parents=True, exist_ok=True)
@@ -124,7 +124,7 @@ def simulated_captures(tmp_path_factory) -> dict[str, Path]:
     import yaml
 
     from nerf_lab.data.simulator import simulate_scene
-    from nerf_lab.simulate import capture_writers
+    from nerf_lab.tools.simulate import capture_writers
 
     spec = copy.deepcopy(yaml.safe_load((CONF_DIR / "scene" / "default.yaml").read_text()))
     spec["cameras"].update(resolution=16, views={"train": 8, "val": 1, "test": 2})
@@ -194,7 +194,7 @@ def _streams_to_this_test(logging) -> None:
 
 def run_command_line(command: list[str], capsys) -> tuple[int, str]:
     """``python <command>`` run in this process, as the shell would run it: ``["train.py", "loss=l1"]`` or
-    ``["-m", "nerf_lab.render", RUN, POSES]``. Returns (exit status, stderr). A second process would cost
+    ``["-m", "nerf_lab.tools.render", RUN, POSES]``. Returns (exit status, stderr). A second process would cost
     seconds of imports per case; the code path from ``sys.argv`` to the one-line error is the same."""
     import importlib
     import logging
@@ -232,9 +232,9 @@ def run_command_line(command: list[str], capsys) -> tuple[int, str]:
 
 
 def reader_error(fmt: str, root, *options: str, capsys) -> str:
-    """The one-line message of ``python -m nerf_lab.data.check FORMAT ROOT [option=value ...]`` (run in this
+    """The one-line message of ``python -m nerf_lab.tools.check_data FORMAT ROOT [option=value ...]`` (run in this
     process) for a dir that the reader refuses: exit status 2, ``error: <message>`` and nothing else on stderr."""
-    status, err = run_command_line(["-m", "nerf_lab.data.check", fmt, str(root), *options], capsys)
+    status, err = run_command_line(["-m", "nerf_lab.tools.check_data", fmt, str(root), *options], capsys)
     assert status == 2, f"status {status}: {err[-2000:]}"
     assert err.startswith("error: ") and err.count("\n") == 1, err[-2000:]
     return err[len("error: "):-1]

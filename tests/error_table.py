@@ -18,13 +18,12 @@ DOCS_TABLE = "docs/errors.md"
 ERROR_CLASSES = {"UserInputError", "DatasetFormatError", "SceneSpecError"}
 
 #: User errors no command can reach, and why (the walk does not ask a test for them).
-_WRITER = ("a capture writer's check of the Blender scene it converts: only nerf_lab.simulate format=... calls "
+_WRITER = ("a capture writer's check of the Blender scene it converts: only nerf_lab.tools.simulate format=... calls "
            "it, on the scene it has just written")
 UNREACHABLE: dict[str, str] = {
     "nerf_lab/data/llff.py write_llff #1": _WRITER,
     "nerf_lab/data/llff.py write_llff #2": _WRITER,
     "nerf_lab/data/blender.py blender_frames #1": _WRITER,
-    "nerf_lab/data/blender.py blender_frames #2": _WRITER,
     "nerf_lab/data/colmap.py write_colmap #1": _WRITER,
     "nerf_lab/data/colmap.py write_colmap #2": _WRITER,
     "nerf_lab/data/nerfstudio.py write_nerfstudio #1": _WRITER,

@@ -9,16 +9,16 @@ from pathlib import Path
 import pytest
 import torch
 from conftest import TINY, run_with_recipe
-from nerf_lab.saved_runs import load_system
+from nerf_lab.training.saved_runs import load_system
 
-QUICK = [*TINY, "data.resolution=24", "system.lpips_nets=[]", "system.turntable_frames=0",
+QUICK = [*TINY, "data.resolution=24", "system.model.lpips_nets=[]", "system.turntable_frames=0",
          "callbacks.collapse_guard=null", "data.test_views=1"]
 # a small hash grid, eager (the compiled encoding is tested in tests/test_hashgrid.py), a grid updated
 # every step
 HASHGRID = ["model=hashgrid", "model.field.compile=false", "model.field.log2_table_size=12",
-            "model.field.max_resolution=64", "model.n_coarse=24", "system.occupancy_grid.update_every=1",
-            "system.occupancy_grid.resolution=16"]
-OCCUPANCY = ["model.occupancy=true", "system.occupancy_grid.update_every=1", "system.occupancy_grid.resolution=16"]
+            "model.field.max_resolution=64", "model.n_coarse=24", "system.model.occupancy_grid.update_every=1",
+            "system.model.occupancy_grid.resolution=16"]
+OCCUPANCY = ["model.occupancy=true", "system.model.occupancy_grid.update_every=1", "system.model.occupancy_grid.resolution=16"]
 
 
 def train_run(overrides: list[str], out: Path, scene_cache: Path) -> dict:
@@ -31,8 +31,8 @@ def test_the_hash_grid_trains_skips_empty_space_and_records_its_samples(precisio
                     scene_cache)
     metrics, system = run["metrics"], run["system"]
     assert metrics["status"] == "ok" and run["trainer"].global_step == 4
-    assert system.fine_field is None and type(system.coarse_field).__name__ == "HashGridField"
-    assert system.occupancy is not None and system.occupancy.active
+    assert system.model.fine_field is None and type(system.model.coarse_field).__name__ == "HashGridField"
+    assert system.model.occupancy is not None and system.model.occupancy.active
     # the scene's box is the simulator's bounding box: samples outside it are never evaluated
     samples = metrics["cost"]["samples_per_ray"]
     assert 0 < samples["train"] < 24 and 0 < samples["render"] < 24
@@ -40,9 +40,9 @@ def test_the_hash_grid_trains_skips_empty_space_and_records_its_samples(precisio
     assert torch.isfinite(torch.tensor(metrics["quality"]["test"]["psnr"]))
     # the checkpoint holds the grid: a run rebuilt from its dir renders what its test pass rendered
     state = torch.load(tmp_path / "run" / "checkpoints" / "last.ckpt", weights_only=False)["state_dict"]
-    assert {"occupancy.values", "occupancy.occupied", "occupancy.skipping"} <= set(state)
+    assert {"model.occupancy.values", "model.occupancy.occupied", "model.occupancy.skipping"} <= set(state)
     loaded, _, _ = load_system(tmp_path / "run")
-    assert torch.equal(loaded.occupancy.occupied, system.occupancy.occupied)
+    assert torch.equal(loaded.model.occupancy.occupied, system.model.occupancy.occupied)
 
 
 def test_the_mlp_with_occupancy_evaluates_fewer_samples_than_without(tmp_path, scene_cache):
@@ -54,7 +54,7 @@ def test_the_mlp_with_occupancy_evaluates_fewer_samples_than_without(tmp_path, s
 
 
 def test_render_cli_renders_a_hash_grid_run_under_its_precision(tmp_path, scene_cache):
-    from nerf_lab.render import main as render_main
+    from nerf_lab.tools.render import main as render_main
 
     run_dir = tmp_path / "run"
     train_run([*HASHGRID, "trainer.max_steps=2", "trainer.precision=bf16-mixed"], run_dir, scene_cache)

@@ -17,12 +17,12 @@ import torch
 from conftest import CONF_DIR, ROOT, TINY, compose_train
 from omegaconf import OmegaConf
 
-from nerf_lab.user_errors import exit_on_user_error
-from nerf_lab.config_checks import check_config, check_data, check_output_dir, check_values, source_key
+from nerf_lab.tools.user_errors import exit_on_user_error
+from nerf_lab.training.config_checks import check_config, check_data, check_output_dir, check_values, source_key
 from nerf_lab.errors import UserInputError
 from nerf_lab.files import write_json
-from nerf_lab.run import derive_settings, resume_config, train
-from nerf_lab.saved_runs import load_system, resolve_checkpoint
+from nerf_lab.training.run import derive_settings, resume_config, train
+from nerf_lab.training.saved_runs import load_system, resolve_checkpoint
 
 
 def random_bytes(n: int, seed: int = 0) -> bytes:
@@ -82,14 +82,14 @@ def test_an_unknown_group_option_is_one_line_listing_the_choices(args, message, 
 
 
 def test_simulate_with_an_unknown_scene_is_one_line(tmp_path, scene_cache):
-    done = cli(["-m", "nerf_lab.simulate", "scene=nosuch", f"out={tmp_path / 'out'}"], ROOT, scene_cache)
+    done = cli(["-m", "nerf_lab.tools.simulate", "scene=nosuch", f"out={tmp_path / 'out'}"], ROOT, scene_cache)
     assert done.returncode == 2, done.stderr[-3000:]
     assert done.stderr == f"error: scene=nosuch: expected one of {choices_of('scene')} (conf/scene/)\n"
     assert not (tmp_path / "out").exists()
 
 
 def test_only_plain_group_choices_are_checked_before_hydra():
-    from nerf_lab.user_errors import check_group_choices
+    from nerf_lab.tools.user_errors import check_group_choices
 
     passed = [["loss=huber", "experiment=quick", "contrast_case=gain0.3", "budget_setting=fast,hashgrid"],
               ["+loss=l1"], ["++loss=l1"], ["~loss"], ["~loss=l1"], ["hydra/launcher=nosuch"], ["loss@system.x=l1"],
@@ -116,7 +116,7 @@ BAD_VALUES = [
     (["model=fast", "model.coarse_field.width=0"], "model.coarse_field.width=0: expected a whole number >= 1"),
     (["model=fast", "model.coarse_field.depth=0"], "model.coarse_field.depth=0: expected a whole number >= 1"),
     (["model.micro_batch=0"], "model.micro_batch=0: expected a whole number >= 1"),
-    (["system.n_coarse=0"], "system.n_coarse=0: expected a whole number >= 1"),  # set where it is used
+    (["system.model.n_coarse=0"], "system.model.n_coarse=0: expected a whole number >= 1"),  # set where it is used
     (["trainer.max_steps=0"], "trainer.max_steps=0: expected a whole number >= 1 (-1, no step limit, only beside"),
     (["trainer.max_steps=-1"], "trainer.max_steps=-1: expected a whole number >= 1 (-1, no step limit, only beside"),
     (["trainer.max_steps=-1", "trainer.max_time=00:00:01:00"],  # the exponential decay needs a step count
@@ -135,9 +135,9 @@ BAD_VALUES = [
     (["data.batch_mode=pixels"], "data.batch_mode='pixels': expected 'rays' or 'patches'"),
     (["model.aabb=[0,0,0,1,1]"], "model.aabb=[0, 0, 0, 1, 1]: expected auto or [x_min, y_min, z_min, x_max"),
     (["model.aabb=[0,0,0,1,0,1]"], "model.aabb=[0, 0, 0, 1, 0, 1]: expected auto or [x_min"),
-    (["model.occupancy=true", "system.occupancy_grid.resolution=0"],
-     "system.occupancy_grid.resolution=0: expected a whole number >= 1"),
-    (["model.occupancy=true", "system.occupancy_grid.decay=1.5"], "system.occupancy_grid.decay=1.5: expected in (0, 1]"),
+    (["model.occupancy=true", "system.model.occupancy_grid.resolution=0"],
+     "system.model.occupancy_grid.resolution=0: expected a whole number >= 1"),
+    (["model.occupancy=true", "system.model.occupancy_grid.decay=1.5"], "system.model.occupancy_grid.decay=1.5: expected in (0, 1]"),
     (["model=hashgrid", "model.field.log2_table_size=40"], "model.field.log2_table_size=40: expected a whole number in 1..30"),
     # what the losses' constructors refuse
     (["loss=huber", "loss.delta=0"], "loss.delta=0: expected a finite number > 0"),
@@ -182,7 +182,7 @@ BAD_VALUES = [
     (["data.background=null"], "data.background=None: expected auto or [r, g, b], 3 numbers in [0, 1]"),
     (["data=blender", "data.root=/some/scene", "data.background=[1,1,-0.5]"],  # no auto for a Blender dir
      "data.background=[1, 1, -0.5]: expected [r, g, b], 3 numbers in [0, 1]"),
-    (["system.background=[0,0,1.5]"], "system.background=[0, 0, 1.5]: expected null (black) or [r, g, b], 3 numbers"),
+    (["system.model.background=[0,0,1.5]"], "system.model.background=[0, 0, 1.5]: expected null (black) or [r, g, b], 3 numbers"),
 ]
 
 
@@ -199,14 +199,14 @@ def test_every_bad_value_is_in_the_one_line_each_once(tmp_path):
     with pytest.raises(UserInputError) as err:
         check_values(cfg)
     message = one_line(err)
-    # model.n_coarse reaches system.n_coarse and model.lr optimizer.lr: each is reported once, as the user set it
+    # model.n_coarse reaches system.model.n_coarse and model.lr optimizer.lr: each is reported once, as the user set it
     assert message.count("model.n_coarse=0") == 1 and message.count("model.lr=nan") == 1
     assert "data.batch_size=-1" in message and "system." not in message and "optimizer." not in message
 
 
 def test_legal_edge_values_pass(tmp_path):
     # no fine field: n_fine is not used, 0 is fine
-    check_values(tiny(tmp_path, "system.fine_field=null", "model.n_fine=0"))
+    check_values(tiny(tmp_path, "system.model.fine_field=null", "model.n_fine=0"))
     # no step limit while a time budget ends the run and the lr schedule does not count steps
     check_values(tiny(tmp_path, "trainer.max_steps=-1", "trainer.max_time=00:00:01:00", "scheduler=constant"))
     check_values(tiny(tmp_path, "data.near=0.0", "model.n_coarse=1", "data.batch_size=1"))
@@ -217,7 +217,7 @@ def test_legal_edge_values_pass(tmp_path):
     check_values(tiny(tmp_path, "model.field.skips=[1]", "model.field.pos_freqs=0", "model.field.dir_freqs=0"))
     check_values(tiny(tmp_path, "model.field.depth=1", "model.field.skips=[]"))
     check_values(tiny(tmp_path, "data.background=[0,0.5,1]"))
-    check_values(tiny(tmp_path, "system.background=null"))  # black
+    check_values(tiny(tmp_path, "system.model.background=null"))  # black
     check_values(tiny(tmp_path, "model=hashgrid", "model.field.geo_features=0", "model.field.use_viewdirs=true",
                       "model.field.max_resolution=16", "model.field.method=embedding_bag"))
 
@@ -225,9 +225,9 @@ def test_legal_edge_values_pass(tmp_path):
 def test_the_constructors_refuse_bad_arguments_as_user_errors():
     """A bad argument that reaches a loss or field by another path than the checked config (a library
     call, a run's recipe) is still a UserInputError: one line on the command line, not Hydra's traceback."""
-    from nerf_lab.fields import HashGridField, NeRFField
-    from nerf_lab.hashgrid import HashEncoding
-    from nerf_lab.losses import HuberLoss, SSIMLoss
+    from nerf_lab.engine.fields import HashGridField, NeRFField
+    from nerf_lab.engine.hashgrid import HashEncoding
+    from nerf_lab.engine.losses import HuberLoss, SSIMLoss
 
     small = dict(n_levels=2, log2_table_size=8, base_resolution=2, max_resolution=8)
     for build in (lambda: HuberLoss(delta=0), lambda: SSIMLoss(window=4), lambda: SSIMLoss(window=0),
@@ -268,14 +268,14 @@ def test_every_shipped_config_passes_the_checks(group, tmp_path, scene_cache, si
 
 def test_keys_are_named_as_the_user_sets_them(tmp_path):
     small = tiny(tmp_path)  # model=small: coarse_field: ${model.field}
-    assert source_key(small, "system.coarse_field.width") == "model.field.width"
-    assert source_key(small, "system.fine_field.depth") == "model.field.depth"
+    assert source_key(small, "system.model.coarse_field.width") == "model.field.width"
+    assert source_key(small, "system.model.fine_field.depth") == "model.field.depth"
     assert source_key(small, "optimizer.lr") == "model.lr"
     assert source_key(small, "scheduler.total_steps") == "trainer.max_steps"
     assert source_key(small, "data.batch_size") == "data.batch_size"
     fast = tiny(tmp_path, "model=fast")
-    assert source_key(fast, "system.coarse_field.width") == "model.coarse_field.width"
-    assert source_key(fast, "system.coarse_field.use_viewdirs") == "model.field.use_viewdirs"
+    assert source_key(fast, "system.model.coarse_field.width") == "model.coarse_field.width"
+    assert source_key(fast, "system.model.coarse_field.use_viewdirs") == "model.field.use_viewdirs"
 
 
 def test_a_bad_value_stops_train_before_anything_is_built(tmp_path, nothing_built):
@@ -358,7 +358,7 @@ def test_data_that_fits_passes(tmp_path, blender_scene):
     import hydra
 
     for overrides in (["data.batch_size=128"], ["loss=ssim", "data.patch_size=8"]):
-        from nerf_lab.run import derive_settings
+        from nerf_lab.training.run import derive_settings
 
         cfg = derive_settings(compose_train([*TINY, *overrides, "data=blender", f"data.root={blender_scene}",
                                              "data.resolution=8"], tmp_path / "run"))  # as a run resolves it
@@ -427,20 +427,20 @@ def test_a_checkpoint_of_another_model_shape(fake_run):
         load_system(fake_run)
     message = one_line(err)
     assert message.startswith(f"{fake_run / 'checkpoints' / 'last.ckpt'} does not fit its run's config: shapes differ: ")
-    assert "coarse_field.trunk.0.weight: expected (64, 63), found (128, 63)" in message
+    assert "model.coarse_field.trunk.0.weight: expected (64, 63), found (128, 63)" in message
     assert "in all)" in message  # more than six differ: the count says how many
 
 
 def test_missing_and_unexpected_keys_are_listed(fake_run):
     ckpt = fake_run / "checkpoints" / "last.ckpt"
     checkpoint = torch.load(ckpt, weights_only=True)
-    del checkpoint["state_dict"]["fine_field.density_head.bias"]
-    checkpoint["state_dict"]["fine_field.extra.weight"] = torch.zeros(3)
+    del checkpoint["state_dict"]["model.fine_field.density_head.bias"]
+    checkpoint["state_dict"]["model.fine_field.extra.weight"] = torch.zeros(3)
     torch.save(checkpoint, ckpt)
     with pytest.raises(UserInputError) as err:
         load_system(fake_run)
-    assert one_line(err) == (f"{ckpt} does not fit its run's config: missing keys: fine_field.density_head.bias | "
-                             "unexpected keys: fine_field.extra.weight")
+    assert one_line(err) == (f"{ckpt} does not fit its run's config: missing keys: model.fine_field.density_head.bias | "
+                             "unexpected keys: model.fine_field.extra.weight")
 
 
 def test_a_run_dir_without_a_checkpoint(fake_run):
@@ -484,17 +484,17 @@ def test_resuming_from_bad_checkpoints_fails_before_training(fake_run, tmp_path)
         train(resumed(fake_run, tmp_path))
     assert one_line(err).startswith(f"ckpt_path={ckpt}: holds weights only (no optimizer_states/global_step)")
 
-    good["state_dict"].pop("coarse_field.rgb_head.weight")
+    good["state_dict"].pop("model.coarse_field.rgb_head.weight")
     torch.save(good, ckpt)
     with pytest.raises(UserInputError) as err:
         train(resumed(fake_run, tmp_path))
     assert one_line(err) == (f"ckpt_path={ckpt} does not fit the resumed run's config: "
-                             "missing keys: coarse_field.rgb_head.weight")
+                             "missing keys: model.coarse_field.rgb_head.weight")
     assert not (tmp_path / "resumed" / "checkpoints").exists()
 
 
 def test_render_reports_a_bad_checkpoint_in_one_line(fake_run, tmp_path, capsys):
-    from nerf_lab.render import main
+    from nerf_lab.tools.render import main
 
     poses = tmp_path / "poses.json"
     poses.write_text(json.dumps({"camera_angle_x": 0.7, "w": 4, "h": 4,
@@ -515,7 +515,7 @@ def test_render_reports_a_bad_checkpoint_in_one_line(fake_run, tmp_path, capsys)
 
 @pytest.mark.records_by_hand
 def test_render_without_a_known_image_size_is_one_line(fake_run, tmp_path, capsys):
-    from nerf_lab.render import main
+    from nerf_lab.tools.render import main
 
     poses = tmp_path / "poses.json"  # no 'w'/'h'
     poses.write_text(json.dumps({"camera_angle_x": 0.7, "frames": [{"transform_matrix": torch.eye(4).tolist()}]}))
@@ -540,7 +540,7 @@ def test_python_m_render_with_random_bytes_is_one_line(fake_run, tmp_path, scene
     poses = tmp_path / "poses.json"
     poses.write_text(json.dumps({"camera_angle_x": 0.7, "w": 4, "h": 4,
                                  "frames": [{"transform_matrix": torch.eye(4).tolist()}]}))
-    done = cli(["-m", "nerf_lab.render", str(fake_run), str(poses)], ROOT, scene_cache)
+    done = cli(["-m", "nerf_lab.tools.render", str(fake_run), str(poses)], ROOT, scene_cache)
     assert done.returncode == 2
     lines = done.stderr.splitlines()
     assert len(lines) == 1, done.stderr  # torch's warning about the protocol is not shown either
@@ -554,7 +554,7 @@ def test_nothing_loads_weights_leniently(fake_run):
                       if "strict=False" in p.read_text()})
     # the one exception: LPIPS heads beside the (strictly loaded) features, whose missing and unexpected
     # keys lpips._build checks by hand
-    assert lenient == ["nerf_lab/lpips.py"]
+    assert lenient == ["nerf_lab/engine/lpips.py"]
     system, _, _ = load_system(fake_run)
     assert system.strict_loading is True  # what Lightning's fit(ckpt_path=...) passes as strict
 

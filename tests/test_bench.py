@@ -7,8 +7,8 @@ import json
 import pytest
 import torch
 
-from nerf_lab import bench
-from nerf_lab.fused import linear_relu
+from nerf_lab.tools import bench
+from nerf_lab.engine.fused import linear_relu
 
 
 def tiny_case(**changes) -> bench.Case:
@@ -57,7 +57,7 @@ def test_markdown_lists_every_row(tmp_path, monkeypatch):
 
 
 def test_default_precisions_leave_bf16_out_on_a_cpu_without_bf16_kernels(monkeypatch):
-    from nerf_lab import device
+    from nerf_lab.engine import device
 
     monkeypatch.setattr(device, "cpu_has_bf16", lambda: False)
     assert bench.default_precisions("cpu") == ["fp32"]
@@ -86,4 +86,4 @@ def test_a_bad_bench_argument_is_one_line_and_exit_status_2(args, message, capsy
         bench.main(args)
     err = capsys.readouterr().err
     assert stop.value.code == 2 and "Traceback" not in err
-    assert err.strip().splitlines()[-1].startswith(f"python -m nerf_lab.bench: error: {message}"), err
+    assert err.strip().splitlines()[-1].startswith(f"python -m nerf_lab.tools.bench: error: {message}"), err

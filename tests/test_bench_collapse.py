@@ -6,7 +6,7 @@ import json
 
 from conftest import made_up_ok_record
 
-from nerf_lab import bench_collapse
+from nerf_lab.tools import bench_collapse
 
 
 def finished_run(cmd, env, stdout, stderr):

@@ -1,4 +1,4 @@
-"""The object's PSNR in a simulated capture (nerf_lab.bench_unbounded): the object mask from the simulator's
+"""The object's PSNR in a simulated capture (nerf_lab.tools.bench_unbounded): the object mask from the simulator's
 depth is the simulator's own alpha, and the whole-image PSNR of the written renders is the test pass's."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 from conftest import TINY, compose_train, run_command_line
 from omegaconf import OmegaConf
 
-from nerf_lab.bench_unbounded import main, masked_psnr, object_mask, object_radius, score_run
+from nerf_lab.tools.bench_unbounded import main, masked_psnr, object_mask, object_radius, score_run
 
 
 def test_masked_psnr_is_over_the_mask_only():
@@ -25,7 +25,7 @@ def test_masked_psnr_is_over_the_mask_only():
 def test_the_object_mask_is_the_simulators_alpha_and_the_whole_psnr_the_test_passs(simulated_captures, tmp_path,
                                                                                   scene_cache, capsys):
     from nerf_lab.data.blender import read_image
-    from nerf_lab.run import train
+    from nerf_lab.training.run import train
 
     blender = simulated_captures["blender"]
     spec = json.loads((blender / "scene.json").read_text())["spec"]
@@ -43,7 +43,7 @@ def test_the_object_mask_is_the_simulators_alpha_and_the_whole_psnr_the_test_pas
     # a short run on the same scene written as a COLMAP capture, scored against the Blender dir's depth maps
     run = tmp_path / "run"
     cfg = compose_train([*TINY, "data=colmap", f"data.root={simulated_captures['colmap']}", "trainer.max_steps=5",
-                         "data.val_views=1", f"paths.cache_dir={scene_cache}", "system.lpips_nets=[]"], run)
+                         "data.val_views=1", f"paths.cache_dir={scene_cache}", "system.model.lpips_nets=[]"], run)
     (run / ".hydra").mkdir(parents=True)
     OmegaConf.save(cfg, run / ".hydra" / "config.yaml")
     metrics, _ = train(cfg)
@@ -57,11 +57,11 @@ def test_the_object_mask_is_the_simulators_alpha_and_the_whole_psnr_the_test_pas
     assert f"| run | run | {score['whole_psnr']:.2f} | {score['object_psnr']:.2f} |" in printed
     assert "object psnr (mean over seeds" in printed
     # a user's mistakes: one line each
-    bench = ["-m", "nerf_lab.bench_unbounded", str(run)]
+    bench = ["-m", "nerf_lab.tools.bench_unbounded", str(run)]
     status, err = run_command_line([*bench, "--scene", str(tmp_path / "nowhere")], capsys)
     assert status == 2 and err.splitlines()[-1] == (
         f"error: {tmp_path / 'nowhere'}: not a scene the simulator wrote in the Blender format (no scene.json; "
-        "python -m nerf_lab.simulate scene=NAME out=DIR writes one)")
+        "python -m nerf_lab.tools.simulate scene=NAME out=DIR writes one)")
     outside = tmp_path / "outside"
     outside.mkdir()
     far_spec = {**spec, "objects": [{**spec["objects"][0], "position": [9.0, 0.0, 0.0]}]}  # beyond the orbit

@@ -3,7 +3,7 @@ import math
 import pytest
 import torch
 
-from nerf_lab.cameras import focal_from_fov, look_at, orbit_poses, rays_from_pose
+from nerf_lab.engine.cameras import focal_from_fov, look_at, orbit_poses, rays_from_pose
 
 
 def test_rays_of_a_known_camera_hit_known_points():
@@ -36,7 +36,7 @@ def _forward_rig(n: int = 9):
     """Cameras on a small grid in the z = 0 plane, all looking down -z (a forward-facing capture)."""
     import itertools
 
-    from nerf_lab.cameras import look_at
+    from nerf_lab.engine.cameras import look_at
 
     offsets = list(itertools.product((-0.2, 0.0, 0.2), (-0.1, 0.0, 0.1)))[:n]
     return torch.stack([look_at(torch.tensor([x, y, 0.0]), torch.tensor([x, y, -10.0]), torch.tensor([0.0, 1.0, 0.0]))
@@ -44,7 +44,7 @@ def _forward_rig(n: int = 9):
 
 
 def test_the_spiral_circles_the_average_camera_looking_at_the_focus_depth():
-    from nerf_lab.cameras import average_pose, spiral_path
+    from nerf_lab.engine.cameras import average_pose, spiral_path
 
     rig = _forward_rig()
     path = spiral_path(rig, near=1.0, far=10.0, n_frames=40)
@@ -63,7 +63,7 @@ def test_the_spiral_circles_the_average_camera_looking_at_the_focus_depth():
 
 
 def test_the_orbit_keeps_the_cameras_distance_and_elevation():
-    from nerf_lab.cameras import orbit_poses, orbit_path
+    from nerf_lab.engine.cameras import orbit_poses, orbit_path
 
     cameras = orbit_poses(8, 3.0, elevation_deg=20.0, start_azimuth_deg=30.0)
     path = orbit_path(cameras, n_frames=12)

@@ -11,10 +11,10 @@ import torch
 from conftest import TINY, compose_train
 from omegaconf import OmegaConf
 
-from nerf_lab.callbacks import CollapseGuard, foreground_mask
+from nerf_lab.training.callbacks import CollapseGuard, foreground_mask
 from nerf_lab.data.datamodule import RayBatchSampler, central_ray_indices
-from nerf_lab.run import train
-from nerf_lab.schedules import exponential_decay, warmup_factor
+from nerf_lab.training.run import train
+from nerf_lab.training.schedules import exponential_decay, warmup_factor
 
 #: The guard on a short leash: judge from step 4, two collapsed checks in a row.
 QUICK_GUARD = ["callbacks.collapse_guard.check_every=2", "callbacks.collapse_guard.min_step=4",
@@ -22,8 +22,8 @@ QUICK_GUARD = ["callbacks.collapse_guard.check_every=2", "callbacks.collapse_gua
 
 
 def zero_density(cfg) -> None:
-    for name in ("field", "coarse_field"):
-        cfg.system[f"{name}" if name == "coarse_field" else "fine_field"]._target_ = "collapse_fields.ZeroDensityField"
+    for name in ("coarse_field", "fine_field"):
+        cfg.system.model[name]._target_ = "collapse_fields.ZeroDensityField"
 
 
 def test_foreground_mask_needs_alpha_and_a_colour_away_from_the_background():
@@ -70,7 +70,7 @@ def test_warmup_rises_from_its_start_ratio_to_one_and_keeps_the_decay():
 
 def test_guard_fires_on_a_forced_collapse_and_records_it(tmp_path, scene_cache, caplog):
     cfg = compose_train([*TINY, *QUICK_GUARD, "trainer.max_steps=12", "callbacks.collapse_guard.restart=false",
-                         "system.lpips_nets=[]", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
+                         "system.model.lpips_nets=[]", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
     zero_density(cfg)
     metrics, objects = train(cfg)
     guard = metrics["collapse_guard"]
@@ -86,10 +86,10 @@ def test_final_collapsed_is_measured_on_the_final_weights(tmp_path, scene_cache)
     """A run that collapses and comes back (training goes on without a restart): the guard records the
     collapse, and its final check on the final weights says they are not empty."""
     cfg = compose_train([*TINY, *QUICK_GUARD, "trainer.max_steps=24", "callbacks.collapse_guard.restart=false",
-                         "system.lpips_nets=[]", "system.turntable_frames=0", f"paths.cache_dir={scene_cache}"],
+                         "system.model.lpips_nets=[]", "system.turntable_frames=0", f"paths.cache_dir={scene_cache}"],
                         tmp_path / "run")
     for name in ("coarse_field", "fine_field"):
-        cfg.system[name]._target_ = "collapse_fields.EmptyAtFirstField"
+        cfg.system.model[name]._target_ = "collapse_fields.EmptyAtFirstField"
     guard = train(cfg)[0]["collapse_guard"]
     assert guard["collapse_detected"] is True and guard["collapse_step"] == 4
     assert guard["final_check"]["step"] == 24 and guard["final_check"]["fg_background_share"] < 0.9
@@ -97,7 +97,7 @@ def test_final_collapsed_is_measured_on_the_final_weights(tmp_path, scene_cache)
 
 
 def test_guard_stays_quiet_on_a_healthy_run(tmp_path, scene_cache):
-    cfg = compose_train([*TINY, *QUICK_GUARD, "trainer.max_steps=12", "system.lpips_nets=[]",
+    cfg = compose_train([*TINY, *QUICK_GUARD, "trainer.max_steps=12", "system.model.lpips_nets=[]",
                          f"paths.cache_dir={scene_cache}"], tmp_path / "run")
     metrics, objects = train(cfg)
     guard = metrics["collapse_guard"]
@@ -106,7 +106,7 @@ def test_guard_stays_quiet_on_a_healthy_run(tmp_path, scene_cache):
 
 
 def test_a_restart_applies_its_remedy_records_it_and_keeps_the_run_dir_consistent(tmp_path, scene_cache):
-    overrides = [*TINY, *QUICK_GUARD, "trainer.max_steps=10", "system.lpips_nets=[]", "system.turntable_frames=0",
+    overrides = [*TINY, *QUICK_GUARD, "trainer.max_steps=10", "system.model.lpips_nets=[]", "system.turntable_frames=0",
                  "callbacks.collapse_guard.max_restarts=1", f"paths.cache_dir={scene_cache}"]
     cfg = compose_train(overrides, tmp_path / "run")
     zero_density(cfg)
@@ -141,14 +141,14 @@ def test_a_restart_applies_its_remedy_records_it_and_keeps_the_run_dir_consisten
 
 
 def test_the_remedy_ladder_changes_the_config_one_rung_at_a_time(tmp_path):
-    from nerf_lab.remedies import apply_next
-    from nerf_lab.run import derive_settings
+    from nerf_lab.training.remedies import apply_next
+    from nerf_lab.training.run import derive_settings
 
     ladder = ["mse_startup", "longer_startup", "lower_lr", "next_seed"]
-    cfg = derive_settings(compose_train(["loss=huber", "system.startup_loss=null", "data.precrop_steps=0",
+    cfg = derive_settings(compose_train(["loss=huber", "system.model.startup_loss=null", "data.precrop_steps=0",
                                          "trainer.max_steps=1000"], tmp_path / "run"))
     assert apply_next(cfg, ladder, 0) == (1, "mse_startup", "start-up loss MSE, start-up of 100 steps")
-    assert cfg.system.startup_loss._target_ == "nerf_lab.losses.MSELoss" and cfg.data.precrop_steps == 100
+    assert cfg.system.model.startup_loss._target_ == "nerf_lab.engine.losses.MSELoss" and cfg.data.precrop_steps == 100
     assert apply_next(cfg, ladder, 1) == (2, "longer_startup", "start-up 100 -> 200 steps")
     lr = OmegaConf.select(cfg, "optimizer.lr")
     assert apply_next(cfg, ladder, 2) == (3, "lower_lr", f"lr {lr:g} -> {lr / 2:g}")
@@ -165,7 +165,7 @@ def test_the_remedy_ladder_changes_the_config_one_rung_at_a_time(tmp_path):
 
 
 #: 150 steps of the CPU preset on the thin scene at 32 px, tested on 4 views, the guard watching without restarts.
-THIN_150 = ["data.scene=thin", "data.resolution=32", "trainer.max_steps=150", "system.lpips_nets=[]",
+THIN_150 = ["data.scene=thin", "data.resolution=32", "trainer.max_steps=150", "system.model.lpips_nets=[]",
             "system.turntable_frames=0", "data.test_views=4", "data.val_views=1", "trainer.val_check_interval=1000",
             "callbacks.model_checkpoint=null", "callbacks.collapse_guard.restart=false",
             "callbacks.collapse_guard.check_every=25", "callbacks.collapse_guard.min_step=100",
@@ -194,7 +194,7 @@ def test_huber_collapses_without_the_mse_start_up_and_trains_with_it(tmp_path, s
     start-up's loss MSE (the default), whose pull grows with the residual, the object is in the field before
     the zoo loss takes over, and it stays."""
     common = [*THIN_150, "loss=huber", f"paths.cache_dir={scene_cache}"]
-    without, _ = train(compose_train([*common, "system.startup_loss=null"], tmp_path / "without"))
+    without, _ = train(compose_train([*common, "system.model.startup_loss=null"], tmp_path / "without"))
     with_mse, _ = train(compose_train(common, tmp_path / "with"))
     assert without["startup"]["loss"] is None and with_mse["startup"] == {
         "precrop_steps": 30, "precrop_seconds": None, "steps_trained": 30, "loss": "MSELoss"}
@@ -262,8 +262,8 @@ def test_ssim_with_four_patches_collapses_after_the_start_up_and_the_default_pat
 def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog):
     from types import SimpleNamespace
 
-    from nerf_lab.callbacks import loss_hint
-    from nerf_lab.losses import HuberLoss, LogCoshLoss, MSELoss, SSIMLoss
+    from nerf_lab.training.callbacks import loss_hint
+    from nerf_lab.engine.losses import HuberLoss, LogCoshLoss, MSELoss, SSIMLoss
 
     assert "loss.delta=0.1" in loss_hint(HuberLoss(0.1)) and "loss=mse" in loss_hint(HuberLoss(0.1))
     assert "data.n_patches" in loss_hint(SSIMLoss()) and "loss=mse" in loss_hint(SSIMLoss(mse_weight=0.5))
@@ -271,13 +271,13 @@ def test_the_collapse_warning_names_the_loss_where_the_loss_is_the_lever(caplog)
     guard = CollapseGuard(restart=False)
     guard.history = [{"fg_background_share": 1.0, "fg_opacity": 0.0, "fg_psnr": 4.3}]
     trainer = SimpleNamespace(world_size=1, lightning_module=SimpleNamespace(loss=HuberLoss(0.1)))
-    with caplog.at_level("WARNING", logger="nerf_lab.callbacks"):
+    with caplog.at_level("WARNING", logger="nerf_lab.training.callbacks"):
         guard.on_collapse(trainer, 200)
     assert "collapse detected at step 200" in caplog.text and "Things to try: loss=mse or loss=log_cosh" in caplog.text
 
 
 def test_the_start_up_follows_the_runs_length():
-    from nerf_lab.run import startup_length
+    from nerf_lab.training.run import startup_length
 
     assert startup_length(300, None) == (60, None)  # a fifth of a short run
     assert startup_length(2000, None) == (400, None)
@@ -287,7 +287,7 @@ def test_the_start_up_follows_the_runs_length():
 
 
 def test_auto_start_up_is_resolved_into_the_recipe(tmp_path):
-    from nerf_lab.run import derive_settings
+    from nerf_lab.training.run import derive_settings
 
     cfg = derive_settings(compose_train(["trainer.max_steps=300"], tmp_path / "a"))
     assert (cfg.data.precrop_steps, cfg.data.precrop_seconds) == (60, None)
@@ -342,15 +342,15 @@ def test_start_up_patches_lie_in_the_centre_of_their_views():
 
 
 def test_a_start_up_batch_trains_with_the_start_up_loss():
-    from nerf_lab.losses import HuberLoss, MSELoss
+    from nerf_lab.engine.losses import HuberLoss, MSELoss
 
     system_loss, startup_loss = HuberLoss(0.1), MSELoss()
-    from nerf_lab.system import NeRFSystem
+    from nerf_lab.engine.fields import NeRFField
+    from nerf_lab.engine.model import NeRFModel
 
-    system = NeRFSystem.__new__(NeRFSystem)
-    torch.nn.Module.__init__(system)
-    system.loss, system.startup_loss = system_loss, startup_loss
-    assert system.loss_for({"startup": True}) is startup_loss
-    assert system.loss_for({"startup": False}) is system_loss and system.loss_for({}) is system_loss
-    system.startup_loss = None
-    assert system.loss_for({"startup": True}) is system_loss
+    field = NeRFField(depth=1, width=8, skips=(), pos_freqs=2, dir_freqs=2)
+    model = NeRFModel(field, None, system_loss, n_coarse=4, startup_loss=startup_loss)
+    assert model.loss_for({"startup": True}) is startup_loss
+    assert model.loss_for({"startup": False}) is system_loss and model.loss_for({}) is system_loss
+    model = NeRFModel(field, None, system_loss, n_coarse=4, startup_loss=None)
+    assert model.loss_for({"startup": True}) is system_loss

@@ -10,9 +10,9 @@ import torch
 from conftest import TINY, compose_train
 from nerf_lab.data.contrast import ContrastTransform
 from nerf_lab.errors import UserInputError
-from nerf_lab.run import train
+from nerf_lab.training.run import train
 
-QUICK = [*TINY, "data.resolution=32", "system.lpips_nets=[]", "system.turntable_frames=0", "trainer.precision=32-true"]
+QUICK = [*TINY, "data.resolution=32", "system.model.lpips_nets=[]", "system.turntable_frames=0", "trainer.precision=32-true"]
 
 
 def run(overrides: list[str], out: Path, scene_cache: Path):
@@ -70,7 +70,7 @@ def test_the_clipped_fraction_is_exact_on_a_made_image(tmp_path, scene_cache):
 
 @pytest.mark.parametrize("space", ["original", "enhanced"])
 def test_renders_are_compared_with_the_images_of_the_evaluation_space(space, tmp_path, scene_cache, monkeypatch):
-    import nerf_lab.metrics as metrics_module
+    import nerf_lab.engine.metrics as metrics_module
 
     seen = []
     real_psnr = metrics_module.psnr
@@ -100,9 +100,9 @@ def test_the_background_goes_through_the_transform(tmp_path, scene_cache):
     metrics, objects = run(["preprocess=contrast", "preprocess.gain=0.3", "preprocess.bias=1.5",
                             "preprocess.bias_scale=255"], tmp_path / "r", scene_cache)
     grey = 0.3 + 1.5 / 255  # the default scene's white background, enhanced
-    torch.testing.assert_close(objects["system"].background, torch.full((3,), grey))
+    torch.testing.assert_close(objects["system"].model.background, torch.full((3,), grey))
     assert metrics["preprocess"]["background"] == pytest.approx([grey] * 3)
-    assert metrics["config"]["system"]["background"] == pytest.approx([grey] * 3)
+    assert metrics["config"]["system"]["model"]["background"] == pytest.approx([grey] * 3)
     train_images = objects["datamodule"].train_views.images
     assert float(train_images.max()) <= grey + 1e-6  # what the model composites against is what it is shown
 

@@ -1,13 +1,13 @@
 """The cost figures of metrics.json ("what accuracy costs") against independent counts, the depth errors
 against a hand-computed case, and every cell of the report's tables against the metrics.json files.
 
-* One tiny run, its system's ``training_step``, ``test_step`` and ``render_views`` and the fields' trunks
+* One tiny run, its system's ``training_step`` and ``test_step``, its model's ``render_views`` and the fields' trunks
   wrapped: the rays of the batches seen, the time inside the steps by a clock of the test's own, the field
   evaluations, the render times; the process's ``/proc/self/status`` for the memory peak.
-* :class:`~nerf_lab.callbacks.CostMeter` on its own with a clock the test moves.
-* :func:`nerf_lab.metrics.depth_errors` on a 2×3 image worked out by hand.
+* :class:`~nerf_lab.training.callbacks.CostMeter` on its own with a clock the test moves.
+* :func:`nerf_lab.engine.metrics.depth_errors` on a 2×3 image worked out by hand.
 * Made-up sweep dirs (2 seeds a setting, a value None, NaN or absent in some seeds) through
-  :func:`nerf_lab.report.build_table`: each markdown cell and CSV column against means and standard
+  :func:`nerf_lab.tools.report.build_table`: each markdown cell and CSV column against means and standard
   deviations computed here.
 """
 
@@ -31,7 +31,7 @@ from conftest import TINY, compose_train, made_up_ok_record
 
 N_COARSE, N_FINE, BATCH = 8, 16, 256  # n_fine != n_coarse: the field evaluations tell the two passes apart
 # the scene at its own resolution: a resampled one has no exact depth (nerf_lab.data.blender)
-RUN = [*TINY, f"model.n_fine={N_FINE}", "system.lpips_nets=[]", "system.turntable_frames=0"]
+RUN = [*TINY, f"model.n_fine={N_FINE}", "system.model.lpips_nets=[]", "system.turntable_frames=0"]
 
 
 def proc_status_mb(key: str) -> float:
@@ -71,17 +71,18 @@ class Probe:
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory, scene_cache):
-    from nerf_lab.callbacks import CostMeter
-    from nerf_lab.run import train
-    from nerf_lab.system import NeRFSystem
+    from nerf_lab.training.callbacks import CostMeter
+    from nerf_lab.training.run import train
+    from nerf_lab.engine.model import NeRFModel
+    from nerf_lab.training.system import NeRFSystem
 
     probe = Probe()
     training_step, test_step = NeRFSystem.training_step, NeRFSystem.test_step
-    render_views, summary = NeRFSystem.render_views, CostMeter.summary
+    render_views, summary = NeRFModel.render_views, CostMeter.summary
 
     def timed_training_step(self, batch, batch_idx):
-        probe.count_field(self.coarse_field)
-        probe.count_field(self.fine_field)
+        probe.count_field(self.model.coarse_field)
+        probe.count_field(self.model.fine_field)
         probe.phase = "train"
         start = time.perf_counter()
         try:
@@ -118,7 +119,7 @@ def tiny_run(tmp_path_factory, scene_cache):
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(NeRFSystem, "training_step", timed_training_step)
         mp.setattr(NeRFSystem, "test_step", counted_test_step)
-        mp.setattr(NeRFSystem, "render_views", timed_render_views)
+        mp.setattr(NeRFModel, "render_views", timed_render_views)
         mp.setattr(CostMeter, "summary", summary_after_rss)
         start = time.perf_counter()
         _, objects = train(cfg)
@@ -161,15 +162,15 @@ def test_render_seconds_per_image_is_a_timed_render_of_a_test_view(tiny_run):
     for _ in range(3):
         with torch.inference_mode(), trainer.precision_plugin.forward_context():
             start = time.perf_counter()
-            system.render_views(origins, directions)
+            system.model.render_views(origins, directions)
             times.append(time.perf_counter() - start)
     assert min(times) / 4 <= cost["render_s_per_image"] <= max(times) * 4, (cost["render_s_per_image"], times)
 
 
 def test_parameters_are_the_fields_parameters(tiny_run):
     system = tiny_run["system"]
-    assert system.coarse_field is not system.fine_field
-    fields = sum(p.numel() for f in (system.coarse_field, system.fine_field) for p in f.parameters())
+    assert system.model.coarse_field is not system.model.fine_field
+    fields = sum(p.numel() for f in (system.model.coarse_field, system.model.fine_field) for p in f.parameters())
     assert tiny_run["metrics"]["cost"]["parameters"] == fields > 0
 
 
@@ -184,7 +185,7 @@ def test_peak_rss_lies_between_the_run_s_own_rss_and_the_process_high_water_mark
 
 def test_samples_per_ray_are_the_field_evaluations_per_ray(tiny_run):
     samples, probe, system = tiny_run["metrics"]["cost"]["samples_per_ray"], tiny_run["probe"], tiny_run["system"]
-    assert system.occupancy is None and type(system.coarse_field).__name__ == "NeRFField"
+    assert system.model.occupancy is None and type(system.model.coarse_field).__name__ == "NeRFField"
     # no occupancy grid: the coarse pass evaluates its n_coarse samples, the fine pass all n_coarse + n_fine
     # samples it composites (NeRF §5.2: 64 + (64 + 128) field evaluations a ray); docs/engine.md: "field evaluations
     # per ray, both passes"
@@ -201,7 +202,7 @@ def test_the_test_depth_errors_are_those_of_the_rendered_test_view(tiny_run):
         view = views[k]
         assert record["view"] == view["index"]
         with torch.inference_mode(), trainer.precision_plugin.forward_context():
-            out = system.render_views(view["origins"].to(system.device), view["directions"].to(system.device))
+            out = system.model.render_views(view["origins"].to(system.device), view["directions"].to(system.device))
         pred, true = out["depth"].double().cpu().numpy(), view["depth"].double().numpy()
         keep = (out["opacity"].cpu().numpy() > 0.5) & (view["alpha"].numpy() > 0.5) & (true > 0)
         assert record["depth_pixels"] == int(keep.sum())
@@ -222,7 +223,7 @@ def test_the_test_depth_errors_are_those_of_the_rendered_test_view(tiny_run):
 def test_the_cost_meter_counts_rays_and_step_time_by_a_clock_the_test_moves(monkeypatch):
     from types import SimpleNamespace
 
-    import nerf_lab.callbacks as callbacks
+    import nerf_lab.training.callbacks as callbacks
 
     now = [100.0]
     monkeypatch.setattr(callbacks.time, "perf_counter", lambda: now[0])
@@ -250,7 +251,7 @@ def test_the_cost_meter_counts_rays_and_step_time_by_a_clock_the_test_moves(monk
 # ---------------------------------------------------------------------------------------- depth errors
 
 def test_depth_errors_of_a_hand_computed_case():
-    from nerf_lab.metrics import depth_errors
+    from nerf_lab.engine.metrics import depth_errors
 
     true = torch.tensor([[2.0, 4.0, 0.0], [1.0, 5.0, 3.0]])
     pred = torch.tensor([[3.0, 3.0, 9.0], [1.0, float("nan"), 9.0]])
@@ -268,7 +269,7 @@ def test_depth_errors_of_a_hand_computed_case():
 
 
 def test_depth_errors_with_no_qualifying_pixel_are_none():
-    from nerf_lab.metrics import depth_errors
+    from nerf_lab.engine.metrics import depth_errors
 
     true, pred = torch.full((4, 4), 3.0), torch.full((4, 4), 2.0)
     empty = torch.zeros(4, 4)
@@ -375,7 +376,7 @@ def welch_ci(a: list[float], b: list[float]) -> tuple[float, float, float]:
 
 @pytest.fixture
 def made_up_table(tmp_path):
-    from nerf_lab.report import build_table, by_experiment, collect_runs
+    from nerf_lab.tools.report import build_table, by_experiment, collect_runs
 
     held = write_sweep(tmp_path / "zoo")
     (title, (experiment, runs)), = by_experiment(collect_runs([tmp_path / "zoo"])).items()
@@ -392,7 +393,7 @@ def markdown_rows(text: str) -> dict[str, list[str]]:
 
 
 def test_every_markdown_cell_is_the_mean_and_std_of_the_seeds_that_have_the_value(made_up_table):
-    from nerf_lab.report.tables import markdown
+    from nerf_lab.tools.report.tables import markdown
 
     table, held = made_up_table
     assert table.settings == SETTINGS and table.seeds == {s: 2 for s in SETTINGS} and not table.failed
@@ -433,7 +434,7 @@ def test_every_markdown_cell_is_the_mean_and_std_of_the_seeds_that_have_the_valu
 
 
 def test_every_csv_column_is_the_mean_and_std_of_the_seeds_that_have_the_value(made_up_table):
-    from nerf_lab.report.tables import csv_text
+    from nerf_lab.tools.report.tables import csv_text
 
     table, held = made_up_table
     rows = list(csv.reader(io.StringIO(csv_text(table))))
@@ -480,7 +481,7 @@ def test_every_csv_column_is_the_mean_and_std_of_the_seeds_that_have_the_value(m
 
 
 def test_a_value_a_seed_lacks_is_left_out_of_the_mean_and_the_cell_says_over_how_many_seeds(made_up_table):
-    from nerf_lab.report.tables import csv_text, markdown
+    from nerf_lab.tools.report.tables import csv_text, markdown
 
     table, held = made_up_table
     # huber seed 1 has LPIPS alex null (no weights): huber's cell is seed 0's value, over 1 of its 2 seeds
@@ -501,7 +502,7 @@ def test_a_value_a_seed_lacks_is_left_out_of_the_mean_and_the_cell_says_over_how
     assert sheet["LPIPS alex, seeds with a value"] == ["2", "", "1", "", "2", ""]
     assert sheet["LPIPS alex"][2:4] == [repr(alex.mean), ""]  # huber: seed 0's value, no std
     # the interval and the verdicts are over the values there are
-    from nerf_lab.report.tables import beats
+    from nerf_lab.tools.report.tables import beats
 
     verdict = beats("huber", "mse", "quality.test.lpips_alex", higher=False)(table)
     assert "no interval with one seed" in verdict

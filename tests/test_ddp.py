@@ -24,7 +24,7 @@ from conftest import ROOT, TINY
 #: (an AVX2 CPU moved 134 of 8064 first-layer weights by up to 4e-4 so).
 STEPS = 4
 ONE_PROCESS = [*TINY, "model.micro_batch=64", f"trainer.max_steps={STEPS}", "trainer.val_check_interval=2",
-               "trainer.accelerator=cpu", "trainer.precision=32-true", "system.lpips_nets=[]",
+               "trainer.accelerator=cpu", "trainer.precision=32-true", "system.model.lpips_nets=[]",
                "system.turntable_frames=0", "data.test_views=3", "optimizer.eps=1.0e-3"]
 DDP = [*ONE_PROCESS, "trainer=ddp", "trainer.devices=2"]
 
@@ -72,7 +72,7 @@ def test_a_ddp_run_writes_one_metrics_json_with_the_whole_jobs_cost(ddp_run):
 def test_the_test_metrics_of_a_ddp_run_are_those_of_a_one_process_test_of_its_weights(ddp_run):
     import hydra
 
-    from nerf_lab.saved_runs import load_system
+    from nerf_lab.training.saved_runs import load_system
 
     metrics = json.loads((ddp_run / "metrics.json").read_text())
     system, cfg, _ = load_system(ddp_run)  # checkpoints/last.ckpt, no renders written
@@ -139,7 +139,7 @@ class RankPoison(pl.Callback):
         index = trainer.global_step + pl_module.skipped_steps
         if trainer.global_rank != self.rank:
             return
-        field = pl_module.fine_field
+        field = pl_module.model.fine_field
         if index == self.loss_batch:
             self._handle = field.register_forward_hook(lambda m, i, out: (out[0] * float("nan"), out[1]))
         elif index == self.grad_batch:

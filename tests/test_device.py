@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import torch
 
-from nerf_lab import device
-from nerf_lab.device import auto_precision, render_chunk_for
+from nerf_lab.engine import device
+from nerf_lab.engine.device import auto_precision, render_chunk_for
 
 
 def fake_gpu(monkeypatch, bf16: bool, free_gib: float = 40.0) -> None:

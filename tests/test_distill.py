@@ -11,12 +11,12 @@ import torch
 from omegaconf import OmegaConf
 
 from conftest import TINY, run_with_recipe
-from nerf_lab.distill import DistillObjective, Distillation, Teacher, camera_band, novel_poses
+from nerf_lab.training.distill import DistillObjective, Distillation, Teacher, camera_band, novel_poses
 from nerf_lab.errors import UserInputError
-from nerf_lab.volume_rendering import render_rays
-from nerf_lab.saved_runs import load_system
+from nerf_lab.engine.volume_rendering import render_rays
+from nerf_lab.training.saved_runs import load_system
 
-QUICK = [*TINY, "data.resolution=32", "system.lpips_nets=[]", "system.turntable_frames=0", "callbacks.collapse_guard=null"]
+QUICK = [*TINY, "data.resolution=32", "system.model.lpips_nets=[]", "system.turntable_frames=0", "callbacks.collapse_guard=null"]
 
 
 def train_run(overrides: list[str], out: Path, scene_cache: Path) -> dict:
@@ -43,22 +43,22 @@ def test_a_copy_of_the_teacher_has_zero_teacher_loss(teacher_run):
     directions = torch.nn.functional.normalize(-origins + torch.randn(64, 3, generator=rays) * 0.1, dim=-1)
     targets = teacher.render(origins, directions)
     with torch.no_grad():
-        out = render_rays(copy.coarse_field, copy.fine_field, origins, directions, copy.sampling, copy.background,
+        out = render_rays(copy.model.coarse_field, copy.model.fine_field, origins, directions, copy.model.sampling, copy.model.background,
                           perturb=False, coarse_rgb=True)
     batch = {"origins": origins, "rgb": targets["rgb"], "n_gt": 48,
              **{f"teacher_{k}": v for k, v in targets.items()}}
     objective = DistillObjective(gt_weight=0.0, teacher_rgb=1.0, teacher_novel_rgb=1.0, teacher_depth=1.0,
                                  teacher_opacity=1.0)
-    terms = objective.terms(copy.loss, out, batch, slice(0, 64), {"coarse": 0.0, "fine": 1.0}, 4.0)
+    terms = objective.terms(copy.model.loss, out, batch, slice(0, 64), {"coarse": 0.0, "fine": 1.0}, 4.0)
     assert set(terms) == {"teacher_rgb", "teacher_novel_rgb", "teacher_depth", "teacher_opacity"}
     assert all(float(v) == 0.0 for v in terms.values()), terms
     # and a student that is not a copy is not at zero
     torch.manual_seed(1)
     other = hydra.utils.instantiate(teacher.cfg.system)
     with torch.no_grad():
-        out = render_rays(other.coarse_field, other.fine_field, origins, directions, other.sampling,
-                          other.background, perturb=False, coarse_rgb=True)
-    assert float(objective.terms(other.loss, out, batch, slice(0, 64), {"fine": 1.0}, 4.0)["teacher_rgb"]) > 1e-4
+        out = render_rays(other.model.coarse_field, other.model.fine_field, origins, directions, other.model.sampling,
+                          other.model.background, perturb=False, coarse_rgb=True)
+    assert float(objective.terms(other.model.loss, out, batch, slice(0, 64), {"fine": 1.0}, 4.0)["teacher_rgb"]) > 1e-4
 
 
 def test_the_teacher_stays_frozen_out_of_the_student_and_a_student_resumes(teacher_run, tmp_path, scene_cache):
@@ -104,7 +104,7 @@ def test_a_second_student_hits_the_cache_and_renders_nothing(teacher_run, tmp_pa
 
 
 def test_novel_poses_lie_in_the_training_band_and_are_not_training_poses():
-    from nerf_lab.cameras import spherical_pose
+    from nerf_lab.engine.cameras import spherical_pose
 
     gen = torch.Generator().manual_seed(0)
     train_poses = torch.stack([spherical_pose(2 * math.pi * float(torch.rand((), generator=gen)),
@@ -151,7 +151,7 @@ def test_a_checkpoint_that_does_not_fit_its_config_lists_expected_and_found_shap
     bad = tmp_path / "bad"
     shutil.copytree(teacher_run, bad)
     recipe = OmegaConf.load(bad / ".hydra" / "config.yaml")
-    recipe.system.fine_field.width = 96  # the weights were trained at 128
+    recipe.system.model.fine_field.width = 96  # the weights were trained at 128
     OmegaConf.save(recipe, bad / ".hydra" / "config.yaml")
     with pytest.raises(UserInputError) as err:
         load_system(bad)
@@ -199,7 +199,7 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
     sweep = tmp_path / "grid"
     done = run_cli(["train.py", "-m", "experiment=distillation", "grid.N=4", "grid.N10=8", "grid.teacher_n_coarse=8",
                     "grid.teacher_n_fine=8", "model.n_coarse=8", "model.n_fine=8", "data.resolution=24",
-                    "data.test_views=1", "data.val_views=1", "system.lpips_nets=[]", "system.turntable_frames=0",
+                    "data.test_views=1", "data.val_views=1", "system.model.lpips_nets=[]", "system.turntable_frames=0",
                     f"hydra.sweep.dir={sweep}"], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     jobs = ["teacher_N", "teacher_10N", "teacher_hashgrid_10N", "student_N", "student_10N", "distilled_N", "distilled_10N",
@@ -208,12 +208,12 @@ def test_the_distillation_grid_runs_in_order_and_times_the_matched_student(tmp_p
     metrics = {job: json.loads((sweep / f"{job}_s0" / "metrics.json").read_text()) for job in jobs}
     assert {job: m["status"] for job, m in metrics.items()} == dict.fromkeys(jobs, "ok")
     assert metrics["teacher_10N"]["cost"]["steps"] == 8 and metrics["student_N"]["cost"]["steps"] == 4
-    assert metrics["teacher_N"]["config"]["system"]["fine_field"]["width"] == 256
-    assert metrics["teacher_hashgrid_10N"]["config"]["system"]["coarse_field"]["_target_"] == "nerf_lab.fields.HashGridField"
+    assert metrics["teacher_N"]["config"]["system"]["model"]["fine_field"]["width"] == 256
+    assert metrics["teacher_hashgrid_10N"]["config"]["system"]["model"]["coarse_field"]["_target_"] == "nerf_lab.engine.fields.HashGridField"
     assert metrics["distilled_hashgrid_10N"]["distill"]["teacher_model"]["field"] == "HashGridField"
-    assert metrics["student_N"]["config"]["system"]["fine_field"]["width"] == 128
+    assert metrics["student_N"]["config"]["system"]["model"]["fine_field"]["width"] == 128
     assert metrics["distilled_10N_no_novel"]["distill"]["target_rays"] < metrics["distilled_10N"]["distill"]["target_rays"]
-    from nerf_lab.report import build_table, collect_runs
+    from nerf_lab.tools.report import build_table, collect_runs
 
     table = build_table("distillation", collect_runs([sweep]))
     assert table.settings == jobs and not table.failed
@@ -247,8 +247,8 @@ def test_the_lean_teacher_pass_is_dropped_where_the_coarse_field_misses_the_scen
     an empty scene, so the probe turns it off; with a faithful coarse field it stays on."""
     from test_rendering import _SphereField
 
-    from nerf_lab.cameras import rays_from_pose, spherical_pose
-    from nerf_lab.volume_rendering import RaySamplingConfig, render_image
+    from nerf_lab.engine.cameras import rays_from_pose, spherical_pose
+    from nerf_lab.engine.volume_rendering import RaySamplingConfig, render_image
 
     class Blind(_SphereField):
         def density(self, positions):

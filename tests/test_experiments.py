@@ -27,7 +27,7 @@ def job(tmp_path, experiment: str, *overrides: str) -> dict[str, object]:
     return flat(OmegaConf.to_container(cfg, resolve=True))
 
 
-FIELD_KEYS = ("model.field.", "model.coarse_field.", "model.fine_field.", "system.coarse_field.", "system.fine_field.")
+FIELD_KEYS = ("model.field.", "model.coarse_field.", "model.fine_field.", "system.model.coarse_field.", "system.model.fine_field.")
 
 
 @pytest.mark.parametrize("steps", ["N", "10N"])
@@ -41,8 +41,8 @@ def test_the_architecture_grids_fields_differ_only_in_the_field(tmp_path, steps)
     # what the field is: 2x128 against 8x256, with the same encoding and density
     assert (small["model.field.depth"], small["model.field.width"]) == (2, 128)
     assert (paper["model.field.depth"], paper["model.field.width"]) == (8, 256)
-    for key in ("data.batch_size", "system.n_coarse", "system.n_fine", "optimizer.lr", "data.precrop_steps",
-                "scheduler._target_", "system.last_interval", "model.field.pos_freqs", "model.field.density_activation"):
+    for key in ("data.batch_size", "system.model.n_coarse", "system.model.n_fine", "optimizer.lr", "data.precrop_steps",
+                "scheduler._target_", "system.model.last_interval", "model.field.pos_freqs", "model.field.density_activation"):
         assert small[key] == paper[key], key
 
 
@@ -69,5 +69,5 @@ def test_the_budget_grid_sweeps_five_settings_at_four_budgets(tmp_path):
     fast = job(tmp_path, "budget", "budget_setting=fast", "grid.budget=00:00:01:00")
     grid = job(tmp_path, "budget", "budget_setting=fast_occupancy", "grid.budget=00:00:01:00")
     differ = sorted(k for k in set(fast) | set(grid) if fast.get(k) != grid.get(k))
-    assert differ == ["model.occupancy", "system.occupancy"]  # the preset with and without empty-space skipping
+    assert differ == ["model.occupancy", "system.model.occupancy"]  # the preset with and without empty-space skipping
     assert fast["trainer.max_time"] == fast["scheduler.time_budget"] == "00:00:01:00"

@@ -8,8 +8,8 @@ import math
 import pytest
 import torch
 
-from nerf_lab.fields import HashGridField, truncated_exp
-from nerf_lab.hashgrid import (
+from nerf_lab.engine.fields import HashGridField, truncated_exp
+from nerf_lab.engine.hashgrid import (
     METHODS,
     PRIMES,
     HashEncoding,
@@ -159,8 +159,8 @@ def test_hash_grid_field_packed_evaluation_equals_the_full_one():
 
 @pytest.mark.parametrize("autocast", [False, True], ids=["fp32", "bf16-mixed"])
 def test_a_few_hash_grid_training_steps_are_finite_and_lower_the_loss(autocast):
-    from nerf_lab.optim import adam
-    from nerf_lab.volume_rendering import RaySamplingConfig, render_rays
+    from nerf_lab.training.optim import adam
+    from nerf_lab.engine.volume_rendering import RaySamplingConfig, render_rays
 
     torch.manual_seed(6)
     field = small_field()

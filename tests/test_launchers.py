@@ -14,10 +14,10 @@ import torch
 from conftest import ROOT, TINY
 
 from nerf_lab.errors import UserInputError
-from nerf_lab.launchers import job_threads, joblib_workers, share_threads, usable_cores
+from nerf_lab.training.launchers import job_threads, joblib_workers, share_threads, usable_cores
 
 #: A debug-fast run that writes little: no LPIPS networks, no turntable.
-SMALL = [*TINY, "system.lpips_nets=[]", "system.turntable_frames=0"]
+SMALL = [*TINY, "system.model.lpips_nets=[]", "system.turntable_frames=0"]
 JOBLIB = "hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher"
 SUBMITIT_SLURM = "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
 BASIC = "hydra._internal.core_plugins.basic_launcher.BasicLauncher"
@@ -133,8 +133,8 @@ def test_joblib_jobs_share_the_cores_and_a_plain_run_keeps_them(tmp_path, scene_
 
 
 def test_submitit_local_sweep_runs_each_job_and_the_report_reads_it(tmp_path, scene_cache, capsys):
-    from nerf_lab.report import collect_runs
-    from nerf_lab.report import main as report
+    from nerf_lab.tools.report import collect_runs
+    from nerf_lab.tools.report import main as report
 
     sweep = tmp_path / "sweep"
     done = run_cli(["train.py", "-m", *SMALL, "hydra/launcher=slurm_local", "model.lr=0.001,0.002",
@@ -160,7 +160,7 @@ def test_submitit_local_sweep_runs_each_job_and_the_report_reads_it(tmp_path, sc
 def test_optuna_search_stores_its_study_resumes_it_and_records_failed_trials(tmp_path, scene_cache):
     import optuna
 
-    from nerf_lab.report import collect_runs
+    from nerf_lab.tools.report import collect_runs
 
     storage = f"sqlite:///{tmp_path / 'study' / 'optuna.db'}"  # a dir that does not exist yet
     search = ["train.py", "-m", "hparams_search=optuna", *SMALL, f"hydra.sweeper.storage={storage}"]

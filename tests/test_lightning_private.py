@@ -1,4 +1,4 @@
-"""The private Lightning names nerf_lab uses (nerf_lab/lightning_private.py): each still there and doing
+"""The private Lightning names nerf_lab uses (nerf_lab/training/lightning_private.py): each still there and doing
 what we rely on; and no other module of the package touches a private Lightning name."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ from pathlib import Path
 import lightning.pytorch as pl
 import torch
 
-from nerf_lab import lightning_private
+from nerf_lab.training import lightning_private
 
 PACKAGE = Path(__file__).resolve().parents[1] / "nerf_lab"
 PRIVATE_USES = re.compile(r"\._trainer\b|_checkpoint_connector|_hydra_subprocess_cmd")

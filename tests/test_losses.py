@@ -12,7 +12,7 @@ import torch
 from conftest import CONF_DIR
 from omegaconf import OmegaConf
 
-from nerf_lab.losses import HuberLoss, LogCoshLoss, MSELoss, PhotometricLoss, SSIMLoss, log_cosh
+from nerf_lab.engine.losses import HuberLoss, LogCoshLoss, MSELoss, PhotometricLoss, SSIMLoss, log_cosh
 
 MODES = ["float64", "float32", "bf16-autocast"]
 

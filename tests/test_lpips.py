@@ -1,4 +1,4 @@
-"""Tests for nerf_lab.lpips (LPIPS v0.1, offline weights)."""
+"""Tests for nerf_lab.engine.lpips (LPIPS v0.1, offline weights)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from nerf_lab import lpips as L
+from nerf_lab.engine import lpips as L
 
 DATA = Path(__file__).parent / "data" / "lpips_reference"
 

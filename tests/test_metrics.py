@@ -10,8 +10,8 @@ import kornia
 import pytest
 import torch
 
-from nerf_lab import metrics
-from nerf_lab.losses import ssim_map
+from nerf_lab.engine import metrics
+from nerf_lab.engine.losses import ssim_map
 
 MODES = ["float64", "float32", "bf16-autocast"]
 

@@ -5,8 +5,8 @@ import math
 
 import torch
 
-from nerf_lab.cameras import NDCCamera, rays_from_pose
-from nerf_lab.volume_rendering import RaySamplingConfig, render_rays
+from nerf_lab.engine.cameras import NDCCamera, rays_from_pose
+from nerf_lab.engine.volume_rendering import RaySamplingConfig, render_rays
 
 NDC = NDCCamera(fx=40.0, fy=36.0, width=32, height=24, near_plane=1.0)
 
@@ -96,7 +96,7 @@ def test_world_space_rendering_is_unchanged_without_ndc():
 
 
 def test_the_contraction_is_continuous_and_maps_all_of_space_into_the_cube_of_side_4():
-    from nerf_lab.sampling import contract
+    from nerf_lab.engine.sampling import contract
 
     g = torch.Generator().manual_seed(3)
     inside = torch.rand(500, 3, generator=g, dtype=torch.float64) * 2 - 1
@@ -116,7 +116,7 @@ def test_the_contraction_is_continuous_and_maps_all_of_space_into_the_cube_of_si
 
 
 def test_lin_disp_samples_are_linear_to_the_boundary_and_even_in_disparity_beyond():
-    from nerf_lab.sampling import lin_disp_samples
+    from nerf_lab.engine.sampling import lin_disp_samples
 
     t = lin_disp_samples(3, 16, 0.05, 1000.0, perturb=False)[0].double()
     near_half, far_half = t[:8], t[8:]

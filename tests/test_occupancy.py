@@ -8,8 +8,8 @@ import pytest
 import torch
 from torch import nn
 
-from nerf_lab.occupancy import OccupancyGrid, evaluate_field
-from nerf_lab.volume_rendering import RaySamplingConfig, composite, render_rays
+from nerf_lab.engine.occupancy import OccupancyGrid, evaluate_field
+from nerf_lab.engine.volume_rendering import RaySamplingConfig, composite, render_rays
 
 RADIUS = 0.5
 
@@ -114,7 +114,7 @@ def test_evaluate_field_packs_the_kept_samples_and_keeps_gradients():
 
 
 def test_bucket_sizes_pad_by_at_most_an_eighth_and_repeat():
-    from nerf_lab.occupancy import bucket_size
+    from nerf_lab.engine.occupancy import bucket_size
 
     sizes = [bucket_size(n) for n in range(1, 20000)]
     assert all(n <= b <= n + max(1, n // 8) for n, b in zip(range(1, 20000), sizes))
@@ -122,7 +122,7 @@ def test_bucket_sizes_pad_by_at_most_an_eighth_and_repeat():
 
 
 def test_padded_evaluation_gives_the_same_outputs_and_gradients_on_few_shapes():
-    from nerf_lab.fields import NeRFField
+    from nerf_lab.engine.fields import NeRFField
 
     torch.manual_seed(0)
     field = NeRFField(depth=2, width=32, skips=[], pos_freqs=4, dir_freqs=2, use_viewdirs=True)

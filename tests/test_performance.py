@@ -9,16 +9,16 @@ import sys
 import pytest
 import torch
 
-from nerf_lab import fused as fused_module
-from nerf_lab.allocator import keep_freed_memory
-from nerf_lab.device import cpu_has_bf16
-from nerf_lab.fields import NeRFField
-from nerf_lab.fused import fused_kernel_available, linear_relu
+from nerf_lab.engine import fused as fused_module
+from nerf_lab.training.allocator import keep_freed_memory
+from nerf_lab.engine.device import cpu_has_bf16
+from nerf_lab.engine.fields import NeRFField
+from nerf_lab.engine.fused import fused_kernel_available, linear_relu
 
 PAGE_FAULTS = """
 import resource, sys, torch
-from nerf_lab.allocator import keep_freed_memory
-from nerf_lab.fields import NeRFField
+from nerf_lab.training.allocator import keep_freed_memory
+from nerf_lab.engine.fields import NeRFField
 applied = keep_freed_memory() if sys.argv[1] == "on" else None
 torch.manual_seed(0)
 field = NeRFField(depth=3, width=128, skips=[], pos_freqs=8, dir_freqs=4, use_viewdirs=False)
@@ -87,24 +87,24 @@ def test_field_backward_has_no_copy_slices(use_viewdirs):
 def test_compile_fields_is_opt_in_and_keeps_parameter_names(tiny_cfg):
     import hydra
 
-    from nerf_lab.run import derive_settings
+    from nerf_lab.training.run import derive_settings
 
     tiny_cfg = derive_settings(tiny_cfg)
 
     plain = hydra.utils.instantiate(tiny_cfg.system)
     plain.configure_model()
-    assert plain.fine_field._compiled_call_impl is None
+    assert plain.model.fine_field._compiled_call_impl is None
     tiny_cfg.system.compile_fields = True
     compiled = hydra.utils.instantiate(tiny_cfg.system)
     compiled.configure_model()
-    assert compiled.fine_field._compiled_call_impl is not None
-    assert compiled.coarse_field._compiled_call_impl is not None
+    assert compiled.model.fine_field._compiled_call_impl is not None
+    assert compiled.model.coarse_field._compiled_call_impl is not None
     assert list(compiled.state_dict()) == list(plain.state_dict())
 
 
 @pytest.mark.slow
 def test_compiled_fields_train_and_match_eager(tiny_cfg, tmp_path):
-    from nerf_lab.run import train
+    from nerf_lab.training.run import train
 
     results = {}
     for compiled in (False, True):
@@ -199,9 +199,9 @@ def test_bf16_takes_the_plain_layers_on_a_cpu_without_bf16_kernels(monkeypatch):
 
 
 def test_adam_takes_the_fused_kernel_and_steps_as_the_plain_one():
-    """nerf_lab.optim.adam runs torch's fused Adam (one pass per parameter) where it applies: the same
+    """nerf_lab.training.optim.adam runs torch's fused Adam (one pass per parameter) where it applies: the same
     steps as the default Adam, weight-decay groups included, to float32 rounding."""
-    from nerf_lab.optim import adam, fusable
+    from nerf_lab.training.optim import adam, fusable
 
     torch.manual_seed(0)
     decayed, table = torch.nn.Parameter(torch.randn(7, 5)), torch.nn.Parameter(torch.randn(50, 4) * 1e-3)

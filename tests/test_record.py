@@ -1,4 +1,4 @@
-"""One record of a run: metrics.json against its schema (nerf_lab/record.py), from a real run and from the kept
+"""One record of a run: metrics.json against its schema (nerf_lab/training/record.py), from a real run and from the kept
 records of the experiments, and the report reading runs through it. (Every metrics.json any test's run leaves
 in its tmp dir is checked against the schema too: conftest's ``records_fit_the_schema``.)"""
 
@@ -12,8 +12,8 @@ import pytest
 from conftest import ROOT, made_up_ok_record
 
 from nerf_lab.errors import UserInputError
-from nerf_lab.record import SCHEMAS, check_record, read_record, schema_has
-from nerf_lab.run import train
+from nerf_lab.training.record import SCHEMAS, check_record, read_record, schema_has
+from nerf_lab.training.run import train
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +47,7 @@ def test_each_departure_from_the_schema_is_named_where_it_is(real_record):
     assert problems(lambda r: r["cost"].update(steps=True)) == ["cost.steps: expected an integer, found true or false"]
     assert problems(lambda r: r["cost"].pop("rays_trained")) == ["cost.rays_trained: missing"]
     assert problems(lambda r: r["quality"].update(psnr=30.0)) == [
-        "quality.psnr: not in the schema (Quality, nerf_lab/record.py)"]
+        "quality.psnr: not in the schema (Quality, nerf_lab/training/record.py)"]
     assert problems(lambda r: r["quality"]["per_view"][0].update(psnr="high")) == [
         "quality.per_view[0].psnr: expected an integer or a number or null, found a string"]
     assert problems(lambda r: r["collapse_guard"].update(last_check={"step": 1})) == [
@@ -89,8 +89,8 @@ def test_reading_a_record_that_does_not_fit_is_one_line_naming_the_file_and_the_
 
 
 def test_the_report_reads_only_what_the_schema_has(tmp_path):
-    from nerf_lab.report import collect_runs
-    from nerf_lab.report.tables import BEST_KEYS, COST_ROWS, EXTRA_ROWS, QUALITY_ROWS
+    from nerf_lab.tools.report import collect_runs
+    from nerf_lab.tools.report.tables import BEST_KEYS, COST_ROWS, EXTRA_ROWS, QUALITY_ROWS
 
     keys = [row[1] for row in (*QUALITY_ROWS, *COST_ROWS, *(r for rows in EXTRA_ROWS.values() for r in rows))]
     assert keys and all(schema_has(key) for key in [*keys, *BEST_KEYS]), [k for k in keys if not schema_has(k)]

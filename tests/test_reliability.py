@@ -18,7 +18,7 @@ import torch
 from conftest import ROOT, TINY
 
 from nerf_lab.errors import RunStopped
-from nerf_lab.run import train
+from nerf_lab.training.run import train
 
 
 class PoisonSteps(pl.Callback):
@@ -39,7 +39,7 @@ class PoisonSteps(pl.Callback):
             return
         self._before = ({k: v.detach().clone() for k, v in pl_module.state_dict().items()},
                         copy.deepcopy(trainer.optimizers[0].state_dict()))
-        field = pl_module.fine_field
+        field = pl_module.model.fine_field
         if self.where == "output":
             self._handles.append(field.register_forward_hook(lambda m, i, out: (out[0] * self.value, out[1])))
         else:
@@ -108,7 +108,7 @@ def test_non_finite_steps_in_a_row_stop_the_run_keeping_the_last_good_checkpoint
 
 
 def test_the_command_line_reports_a_stopped_run_in_one_line(capsys):
-    from nerf_lab.user_errors import exit_on_user_error
+    from nerf_lab.tools.user_errors import exit_on_user_error
 
     with pytest.raises(SystemExit) as exited, exit_on_user_error():
         raise RunStopped("run stopped: 3 steps in a row had a non-finite loss")
@@ -117,7 +117,7 @@ def test_the_command_line_reports_a_stopped_run_in_one_line(capsys):
 
 
 def test_max_skipped_in_row_must_be_positive(tiny_cfg):
-    from nerf_lab.user_errors import user_error
+    from nerf_lab.tools.user_errors import user_error
 
     tiny_cfg.system.max_skipped_in_row = 0
     with pytest.raises(Exception, match="max_skipped_in_row must be >= 1, got 0") as raised:
@@ -162,7 +162,7 @@ def wait_for_checkpoint(directory: Path, proc: subprocess.Popen, timeout: float 
     time.sleep(1.0)  # the checkpoint and its last.ckpt copy are complete
 
 
-LONG_TINY = [*TINY, "trainer.max_steps=100000", "trainer.val_check_interval=1000000", "system.lpips_nets=[]",
+LONG_TINY = [*TINY, "trainer.max_steps=100000", "trainer.val_check_interval=1000000", "system.model.lpips_nets=[]",
              "callbacks.model_checkpoint.every_n_train_steps=3", "system.turntable_frames=0"]
 
 
@@ -201,7 +201,7 @@ class SignalsOnCollect:
 
 
 def test_a_ctrl_c_that_lands_in_a_finalizer_still_stops_the_fit_at_the_next_batch():
-    from nerf_lab.callbacks import InterruptCheckpoint
+    from nerf_lab.training.callbacks import InterruptCheckpoint
 
     guard = InterruptCheckpoint()
     guard.on_fit_start(None, None)
@@ -219,7 +219,7 @@ def test_a_ctrl_c_that_lands_in_a_finalizer_still_stops_the_fit_at_the_next_batc
 
 
 def test_a_second_ctrl_c_stops_at_once_and_a_finished_fit_gives_the_handler_back():
-    from nerf_lab.callbacks import InterruptCheckpoint
+    from nerf_lab.training.callbacks import InterruptCheckpoint
 
     guard = InterruptCheckpoint()
     guard.on_fit_start(None, None)
@@ -240,7 +240,7 @@ def test_the_same_seed_gives_the_same_metrics(tmp_path, scene_cache, precision):
 
     runs = []
     for k in range(2):
-        cfg = compose_train([*TINY, f"paths.cache_dir={scene_cache}", "trainer.max_steps=6", "system.lpips_nets=[]",
+        cfg = compose_train([*TINY, f"paths.cache_dir={scene_cache}", "trainer.max_steps=6", "system.model.lpips_nets=[]",
                              "system.turntable_frames=0", f"trainer.precision={precision}"], tmp_path / f"run{k}")
         runs.append(train(cfg)[0])
     a, b = (r["quality"] for r in runs)
@@ -254,7 +254,7 @@ def test_the_same_seed_gives_the_same_metrics(tmp_path, scene_cache, precision):
 @pytest.mark.parametrize("precision", ["bf16-mixed", "32-true"])
 def test_a_run_killed_with_sigkill_and_resumed_ends_where_the_uninterrupted_run_does(tmp_path, scene_cache, precision):
     steps = ["trainer.max_steps=90", "callbacks.model_checkpoint.every_n_train_steps=30",
-             "trainer.val_check_interval=1000000", "system.lpips_nets=[]", "system.turntable_frames=0",
+             "trainer.val_check_interval=1000000", "system.model.lpips_nets=[]", "system.turntable_frames=0",
              f"trainer.precision={precision}"]
     whole = run_cli([*TINY, *steps, f"hydra.run.dir={tmp_path / 'whole'}"], scene_cache)
     _, err = whole.communicate(timeout=600)

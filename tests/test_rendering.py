@@ -2,7 +2,7 @@ import math
 
 import torch
 
-from nerf_lab.volume_rendering import composite
+from nerf_lab.engine.volume_rendering import composite
 
 
 def test_three_sample_ray_by_hand():
@@ -33,7 +33,7 @@ def test_partial_opacity_shows_background_and_finite_last_delta():
 def test_a_last_interval_that_ends_at_far_shows_the_background_through_thin_density():
     """Constant density sigma over [near, far]: with the last interval ending at far, opacity is exactly
     1 - exp(-sigma (far - t_0)) per ray (each ray its own last length); with the paper's 1e10 it is 1."""
-    from nerf_lab.volume_rendering import LAST_DELTA, RaySamplingConfig
+    from nerf_lab.engine.volume_rendering import LAST_DELTA, RaySamplingConfig
 
     t = torch.tensor([[2.0, 3.0, 5.0], [2.5, 4.0, 5.5]])
     sigma = torch.full_like(t, 0.3)
@@ -49,7 +49,7 @@ def test_a_last_interval_that_ends_at_far_shows_the_background_through_thin_dens
 
 
 def test_render_rays_honours_the_last_interval():
-    from nerf_lab.volume_rendering import RaySamplingConfig, render_rays
+    from nerf_lab.engine.volume_rendering import RaySamplingConfig, render_rays
 
     class Constant(torch.nn.Module):
         def forward(self, points, directions):
@@ -76,8 +76,8 @@ class _SphereField(torch.nn.Module):
 
 
 def test_skipping_empty_rays_is_exact_where_the_field_is_empty():
-    from nerf_lab.cameras import rays_from_pose, spherical_pose
-    from nerf_lab.volume_rendering import RaySamplingConfig, render_image
+    from nerf_lab.engine.cameras import rays_from_pose, spherical_pose
+    from nerf_lab.engine.volume_rendering import RaySamplingConfig, render_image
 
     origins, directions = rays_from_pose(spherical_pose(0.3, 0.4, 4.0), 24, 24, 30.0)
     sampling = RaySamplingConfig(n_coarse=32, n_fine=32, near=2.0, far=6.0, last_delta=None)

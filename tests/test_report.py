@@ -12,7 +12,7 @@ import pytest
 from conftest import TINY
 from test_train import ROOT, run_cli
 
-QUICK = [*TINY, "system.lpips_nets=[]", "system.turntable_frames=1", "trainer.max_steps=3", "data.test_views=1"]
+QUICK = [*TINY, "system.model.lpips_nets=[]", "system.turntable_frames=1", "trainer.max_steps=3", "data.test_views=1"]
 
 
 @pytest.fixture(scope="module")
@@ -31,8 +31,8 @@ def metrics_of(sweep: Path) -> dict[str, dict]:
 
 
 def test_the_table_holds_the_runs_means_and_spreads(sweeps):
-    from nerf_lab.report import build_table, collect_runs
-    from nerf_lab.report.tables import markdown
+    from nerf_lab.tools.report import build_table, collect_runs
+    from nerf_lab.tools.report.tables import markdown
 
     runs = collect_runs([sweeps["zoo"]])
     assert {(r.setting, r.seed) for r in runs} == {("mse", 0), ("mse", 1), ("huber", 0), ("huber", 1)}
@@ -52,8 +52,8 @@ def test_the_table_holds_the_runs_means_and_spreads(sweeps):
 
 
 def test_a_failed_job_is_a_column_with_its_error(sweeps):
-    from nerf_lab.report import build_table, collect_runs
-    from nerf_lab.report.tables import markdown
+    from nerf_lab.tools.report import build_table, collect_runs
+    from nerf_lab.tools.report.tables import markdown
 
     runs = collect_runs([sweeps["bad"]])
     table = build_table("runs", runs)
@@ -63,7 +63,7 @@ def test_a_failed_job_is_a_column_with_its_error(sweeps):
 
 
 def test_the_report_writes_tables_plots_and_an_index(sweeps, tmp_path):
-    done = run_cli(["-m", "nerf_lab.report", str(sweeps["zoo"]), str(sweeps["bad"]), "--out", str(tmp_path / "report")],
+    done = run_cli(["-m", "nerf_lab.tools.report", str(sweeps["zoo"]), str(sweeps["bad"]), "--out", str(tmp_path / "report")],
                    ROOT, Path("."))
     assert done.returncode == 0, done.stderr[-3000:]
     out = tmp_path / "report"
@@ -85,21 +85,21 @@ def test_the_report_writes_tables_plots_and_an_index(sweeps, tmp_path):
 
 
 def test_pareto_front_keeps_the_runs_nothing_beats():
-    from nerf_lab.report.plots import pareto_front
+    from nerf_lab.tools.report.plots import pareto_front
 
     points = [(1.0, 20.0), (2.0, 19.0), (3.0, 25.0), (4.0, 24.0), (5.0, 26.0)]
     assert pareto_front(points) == [(1.0, 20.0), (3.0, 25.0), (5.0, 26.0)]
 
 
 def test_a_report_of_nothing_is_a_one_line_error(tmp_path):
-    done = run_cli(["-m", "nerf_lab.report", str(tmp_path)], ROOT, Path("."))
+    done = run_cli(["-m", "nerf_lab.tools.report", str(tmp_path)], ROOT, Path("."))
     assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr
 
 
 def test_one_experiment_on_two_scenes_makes_two_tables_and_the_machine_is_named(sweeps, tmp_path):
     import shutil
 
-    from nerf_lab.report import by_experiment, collect_runs, machines_line
+    from nerf_lab.tools.report import by_experiment, collect_runs, machines_line
 
     elsewhere = tmp_path / "zoo_mic"
     shutil.copytree(sweeps["zoo"], elsewhere)
@@ -120,7 +120,7 @@ def test_one_experiment_on_two_scenes_makes_two_tables_and_the_machine_is_named(
 
     running = replace(here[0], metrics={"status": "missing"}, machine=None)  # a job still training
     assert machines_line([*here, running]) == machines_line(here)
-    done = run_cli(["-m", "nerf_lab.report", str(sweeps["zoo"]), str(elsewhere), "--out", str(tmp_path / "report")],
+    done = run_cli(["-m", "nerf_lab.tools.report", str(sweeps["zoo"]), str(elsewhere), "--out", str(tmp_path / "report")],
                    ROOT, Path("."))
     assert done.returncode == 0, done.stderr[-3000:]
     assert (tmp_path / "report" / "loss_zoo_mic_at_100_px.csv").is_file()
@@ -128,7 +128,7 @@ def test_one_experiment_on_two_scenes_makes_two_tables_and_the_machine_is_named(
 
 
 def test_a_seed_conclusion_holds_fails_or_is_not_distinguishable_by_its_interval():
-    from nerf_lab.report.tables import Cell, Table, beats
+    from nerf_lab.tools.report.tables import Cell, Table, beats
 
     def table(b: list[float], c: list[float]) -> Table:
         cells = {"B": Cell(b), "C": Cell(c), "A": Cell([b[0] + 5.0])}
@@ -155,7 +155,7 @@ def test_a_seed_conclusion_holds_fails_or_is_not_distinguishable_by_its_interval
 def test_welch_interval_matches_the_textbook_and_scipy():
     from scipy import stats
 
-    from nerf_lab.report.stats import welch_interval
+    from nerf_lab.tools.report.stats import welch_interval
 
     d = welch_interval([1.0, 2.0, 3.0], [4.0, 5.0, 6.0])
     # se = sqrt(1/3 + 1/3), Welch-Satterthwaite dof = 4, t(4, 0.975) = 2.776445
@@ -175,7 +175,7 @@ def test_welch_interval_matches_the_textbook_and_scipy():
 def test_the_95_percent_interval_covers_the_true_difference_95_percent_of_the_time():
     import numpy as np
 
-    from nerf_lab.report.stats import welch_interval
+    from nerf_lab.tools.report.stats import welch_interval
 
     rng = np.random.default_rng(0)
     trials, covered, decided_wrong = 4000, 0, 0
@@ -189,7 +189,7 @@ def test_the_95_percent_interval_covers_the_true_difference_95_percent_of_the_ti
 
 
 def test_the_table_gives_each_setting_its_interval_to_the_best_and_a_best_line():
-    from nerf_lab.report.tables import Cell, Table, best_lines, csv_text, markdown
+    from nerf_lab.tools.report.tables import Cell, Table, best_lines, csv_text, markdown
 
     cells = {"mse": Cell([28.0, 28.1, 27.9]), "huber": Cell([28.6, 28.5, 28.7]), "ssim": Cell([27.0])}
     table = Table("loss_zoo", ["mse", "huber", "ssim"], {}, [("PSNR (dB)", "quality.test.psnr", ".2f", True, cells)],
@@ -206,7 +206,7 @@ def test_the_table_gives_each_setting_its_interval_to_the_best_and_a_best_line()
 
 
 def test_settings_are_named_by_what_tells_them_apart():
-    from nerf_lab.report.collect import short_names
+    from nerf_lab.tools.report.collect import short_names
 
     frontier = ["frontier_setting=mlp,grid.budget=00\\:00\\:10\\:00", "frontier_setting=hashgrid,grid.budget=00\\:00\\:10\\:00",
                 "frontier_setting=hashgrid,grid.budget=00\\:00\\:10\\:00,model.field.max_resolution=64"]
@@ -222,7 +222,7 @@ def test_settings_are_named_by_what_tells_them_apart():
 
 
 def test_each_sweep_of_a_table_keeps_its_own_command(tmp_path):
-    from nerf_lab.report import Run, commands_of
+    from nerf_lab.tools.report import Run, commands_of
 
     def run(sweep: str, seed: int, loss: str) -> Run:
         return Run(tmp_path / sweep / f"{loss}_s{seed}", "loss_zoo", loss, seed, 0, {"status": "ok"},
@@ -234,7 +234,7 @@ def test_each_sweep_of_a_table_keeps_its_own_command(tmp_path):
 
 
 def test_a_setting_run_apart_with_its_own_override_is_its_own_column(tmp_path):
-    from nerf_lab.report import Run, by_experiment
+    from nerf_lab.tools.report import Run, by_experiment
 
     def run(sweep: str, seed: int, overrides: list[str]) -> Run:
         setting = overrides[0].split("=", 1)[1]  # what the sweep's one swept key says
@@ -256,7 +256,7 @@ def test_one_setting_from_sweeps_with_other_seed_counts_and_root_spellings_is_on
     sweep ran, the root names one dir); another loss stays its own column."""
     from omegaconf import OmegaConf
 
-    from nerf_lab.report import Run, by_experiment
+    from nerf_lab.tools.report import Run, by_experiment
 
     data = tmp_path / "data" / "mic"
     data.mkdir(parents=True)
@@ -278,8 +278,8 @@ def test_one_setting_from_sweeps_with_other_seed_counts_and_root_spellings_is_on
 
 
 def test_a_collapsed_run_is_marked_with_its_restarts(tmp_path):
-    from nerf_lab.report import Run, build_table
-    from nerf_lab.report.tables import csv_text, markdown
+    from nerf_lab.tools.report import Run, build_table
+    from nerf_lab.tools.report.tables import csv_text, markdown
 
     def run(loss: str, seed: int, collapsed: bool, restarts: int) -> Run:
         metrics = {"status": "ok", "quality": {"test": {"psnr": 13.48 if collapsed else 26.8}},
@@ -297,8 +297,8 @@ def test_a_collapsed_run_is_marked_with_its_restarts(tmp_path):
 
 
 def test_an_archived_sweep_reports_the_same_tables_without_its_checkpoints(sweeps, tmp_path):
-    from nerf_lab.report import build_table, by_experiment, collect_runs, markdown
-    from nerf_lab.report.archive import archive
+    from nerf_lab.tools.report import build_table, by_experiment, collect_runs, markdown
+    from nerf_lab.tools.report.archive import archive
 
     kept = tmp_path / "kept"
     written = archive([sweeps["zoo"]], kept)
@@ -322,7 +322,7 @@ def test_the_archives_documented_destination_is_kept_by_git():
 
     if shutil.which("git") is None or not (ROOT / ".git").exists():
         pytest.skip("not a git checkout: nothing to ask git about")
-    from nerf_lab.report.archive import KEPT
+    from nerf_lab.tools.report.archive import KEPT
 
     record = "docs/runs/loss_zoo/sweep/mse_s0/"
     paths = [record + pattern.replace("*", "x") for pattern in KEPT] + ["docs/runs/loss_zoo/sweep/multirun.yaml"]
@@ -334,7 +334,7 @@ def test_the_archives_documented_destination_is_kept_by_git():
 
 
 def test_a_table_whose_settings_differ_in_several_things_says_so_under_it(sweeps, tmp_path):
-    from nerf_lab.report import write_report
+    from nerf_lab.tools.report import write_report
 
     write_report([sweeps["zoo"]], tmp_path / "report")
     text = (tmp_path / "report" / "loss_zoo.md").read_text()
@@ -348,7 +348,7 @@ def test_one_setting_from_budget_sweeps_of_other_budgets_is_one_curve(tmp_path):
     """A budget sweep over 1 and 2 minutes and another over 5 and 10 (grid.budgets differs, the list a sweep
     covers): each setting is named by its own budget alone, so the two sweeps' runs of one setting make one
     curve of four points."""
-    from nerf_lab.report import Run, by_experiment
+    from nerf_lab.tools.report import Run, by_experiment
 
     def run(sweep: str, setting: str, budget: str, budgets: str) -> Run:
         return Run(tmp_path / sweep / f"{setting}_{budget}", "budget", f"budget_setting={setting},grid.budget={budget}",

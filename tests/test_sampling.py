@@ -1,6 +1,6 @@
 import torch
 
-from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
+from nerf_lab.engine.sampling import midpoints, pdf_samples, stratified_samples
 
 
 def test_stratified_samples_in_range_sorted_and_in_their_bins():

@@ -16,11 +16,11 @@ from conftest import compose_train
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from nerf_lab.device import cpu_has_bf16
-from nerf_lab.encoding import frequency_encode
-from nerf_lab.fields import NeRFField
-from nerf_lab.volume_rendering import LAST_DELTA, MAX_DENSITY, RaySamplingConfig, composite, render_rays
-from nerf_lab.sampling import midpoints, pdf_samples, stratified_samples
+from nerf_lab.engine.device import cpu_has_bf16
+from nerf_lab.engine.encoding import frequency_encode
+from nerf_lab.engine.fields import NeRFField
+from nerf_lab.engine.volume_rendering import LAST_DELTA, MAX_DENSITY, RaySamplingConfig, composite, render_rays
+from nerf_lab.engine.sampling import midpoints, pdf_samples, stratified_samples
 
 MODES = ["float64", "float32", "bf16-autocast"]
 #: Compositing also takes what a field under bf16 autocast hands it: bf16 densities and colours (cast
@@ -518,7 +518,7 @@ def slow_without_bf16_kernels(test):
 
 @slow_without_bf16_kernels
 def test_bf16_mixed_training_is_finite_and_tracks_float32(tmp_path, scene_cache):
-    from nerf_lab.run import train
+    from nerf_lab.training.run import train
 
     curves, seconds = {}, {}
     for precision in ("32-true", "bf16-mixed"):
@@ -564,12 +564,12 @@ def test_bf16_mixed_default_preset_500_steps_matches_float32(tmp_path, scene_cac
     differences; bf16-mixed stayed within 2% of their median in every window in both runs measured (max
     +1.84%), and the test allows it the float32 runs' own envelope plus 2% where that is wider (docs/testing.md:
     Tests)."""
-    from nerf_lab.run import train
-    from nerf_lab.system import NeRFSystem
+    from nerf_lab.training.run import train
+    from nerf_lab.training.system import NeRFSystem
 
     # precrop cut to 100 steps: with the default 500 the whole test would train on the image centre only
     overrides = ["trainer.max_steps=500", "data.precrop_steps=100", "trainer.val_check_interval=1000", "system.turntable_frames=0",
-                 "system.lpips_nets=[]", "data.test_views=5", "trainer.log_every_n_steps=1", "seed=0"]
+                 "system.model.lpips_nets=[]", "data.test_views=5", "trainer.log_every_n_steps=1", "seed=0"]
     configure_model = NeRFSystem.configure_model
     runs = {"32-true": ("32-true", None), "32-true ulp 1": ("32-true", 1), "32-true ulp 2": ("32-true", 2),
             "bf16-mixed": ("bf16-mixed", None)}

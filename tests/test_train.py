@@ -12,8 +12,8 @@ import pytest
 import torch
 from conftest import ROOT, TINY
 
-from nerf_lab.device import cpu_has_bf16
-from nerf_lab.run import train
+from nerf_lab.engine.device import cpu_has_bf16
+from nerf_lab.training.run import train
 
 
 def run_cli(args: list[str], cwd: Path, cache: Path) -> subprocess.CompletedProcess:
@@ -34,20 +34,20 @@ def test_fast_dev_run_through_the_composed_config(tiny_cfg, tmp_path):
     assert written["quality"]["test"]["depth_rmse"] is not None  # the simulated scene ships exact depth
     for key in ("train_wall_s", "steps", "rays_per_s", "peak_rss_mb", "render_s_per_image", "parameters"):
         assert written["cost"][key] is not None, key
-    assert written["config"]["system"]["coarse_field"]["depth"] == 2
+    assert written["config"]["system"]["model"]["coarse_field"]["depth"] == 2
     assert (out / "renders" / "test" / "r_0_rgb.png").is_file()
     assert (out / "renders" / "test" / "r_0_depth.png").is_file()
     assert (out / "renders" / "test" / "r_0_opacity.png").is_file()
     assert (out / "turntable.gif").is_file()
     # metric networks were loaded for the test pass but are not part of the model or its checkpoints
     assert written["quality"]["metric_sources"]["lpips_alex"]["available"] is True
-    assert all(k.startswith(("coarse_field.", "fine_field.")) for k in objects["system"].state_dict())
+    assert all(k.startswith(("model.coarse_field.", "model.fine_field.")) for k in objects["system"].state_dict())
 
 
 def test_lpips_missing_weights_give_null_with_a_reason(tiny_cfg, monkeypatch, caplog):
-    import nerf_lab.lpips
+    import nerf_lab.engine.lpips
 
-    monkeypatch.setattr(nerf_lab.lpips, "load_lpips", lambda net, path=None: (None, f"no {net} weights here"))
+    monkeypatch.setattr(nerf_lab.engine.lpips, "load_lpips", lambda net, path=None: (None, f"no {net} weights here"))
     tiny_cfg.trainer.fast_dev_run = True
     metrics, _ = train(tiny_cfg)
     assert metrics["quality"]["test"]["lpips_alex"] is None and metrics["quality"]["test"]["lpips_vgg"] is None
@@ -58,7 +58,7 @@ def test_lpips_missing_weights_give_null_with_a_reason(tiny_cfg, monkeypatch, ca
 def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
     from conftest import compose_train
 
-    from nerf_lab.run import derive_settings
+    from nerf_lab.training.run import derive_settings
 
     glossy = derive_settings(compose_train(["data.scene=glossy", "data.near=2.0"], tmp_path))
     assert glossy.model.field.use_viewdirs is True  # specular highlights are view-dependent
@@ -72,7 +72,7 @@ def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
     assert derive_settings(compose_train(["trainer.precision=32-true"], tmp_path)).trainer.precision == "32-true"
     default = derive_settings(compose_train([], tmp_path))
     assert default.model.field.use_viewdirs is False and list(default.data.background) == [1.0, 1.0, 1.0]
-    assert 2.5 < default.system.near < default.system.far < 5.5  # the system sees the derived values
+    assert 2.5 < default.system.model.near < default.system.model.far < 5.5  # the system sees the derived values
 
 
 def test_cli_trains_resumes_with_its_config_and_renders_novel_views(tmp_path, scene_cache):
@@ -85,7 +85,7 @@ def test_cli_trains_resumes_with_its_config_and_renders_novel_views(tmp_path, sc
     done = run_cli(["train.py", f"ckpt_path={ckpt}", "trainer.max_steps=8", f"hydra.run.dir={second}"], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     resumed = json.loads((second / "metrics.json").read_text())
-    assert resumed["config"]["system"]["coarse_field"]["depth"] == 2
+    assert resumed["config"]["system"]["model"]["coarse_field"]["depth"] == 2
     assert resumed["cost"]["steps"] == 8
     assert torch.load(second / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True)["global_step"] == 8
 
@@ -94,7 +94,7 @@ def test_cli_trains_resumes_with_its_config_and_renders_novel_views(tmp_path, sc
     poses = {"camera_angle_x": test_meta["camera_angle_x"], "w": 20, "h": 16,
              "frames": [{"transform_matrix": f["transform_matrix"]} for f in test_meta["frames"][:3]]}
     (tmp_path / "poses.json").write_text(json.dumps(poses))
-    done = run_cli(["-m", "nerf_lab.render", str(second), str(tmp_path / "poses.json"), "--out", str(tmp_path / "nv")],
+    done = run_cli(["-m", "nerf_lab.tools.render", str(second), str(tmp_path / "poses.json"), "--out", str(tmp_path / "nv")],
                    ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     assert sorted(p.name for p in (tmp_path / "nv").glob("*_rgb.png")) == ["r_0_rgb.png", "r_1_rgb.png", "r_2_rgb.png"]
@@ -127,7 +127,7 @@ def test_every_experiment_config_runs(experiment, tmp_path, scene_cache):
     cfg = compose_train([f"experiment={experiment}", "debug=fast", "model.n_coarse=8", "model.n_fine=8",
                          "data.batch_size=256", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
     cfg.trainer.fast_dev_run = True
-    cfg.system.lpips_nets = []
+    cfg.system.model.lpips_nets = []
     metrics, objects = train(cfg)
     assert objects["trainer"].global_step == 1
     assert metrics["status"] == "ok"
@@ -140,10 +140,10 @@ def test_trains_on_a_blender_layout(tmp_path, scene_cache):
     root = write_sphere_scene(tmp_path / "lego_like", size=800, views={"train": 2, "val": 1, "test": 1})
     cfg = compose_train([*TINY, "data=blender", f"data.root={root}", "data.resolution=40"], tmp_path / "run")
     cfg.trainer.fast_dev_run = True
-    cfg.system.lpips_nets = []
+    cfg.system.model.lpips_nets = []
     metrics, objects = train(cfg)
     assert metrics["image_size"] == [40, 40]
-    assert metrics["config"]["system"]["fine_field"]["use_viewdirs"] is True  # real data: view directions on
+    assert metrics["config"]["system"]["model"]["fine_field"]["use_viewdirs"] is True  # real data: view directions on
     assert metrics["config"]["settings_source"]["data.near"] == "config"
     assert objects["datamodule"].splits["train"].images.shape == (2, 40, 40, 3)
 
@@ -154,7 +154,7 @@ def test_every_loss_trains(loss, tmp_path, scene_cache):
 
     cfg = compose_train([*TINY, f"loss={loss}", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
     cfg.trainer.max_steps = 3
-    cfg.system.lpips_nets = []
+    cfg.system.model.lpips_nets = []
     metrics, objects = train(cfg)
     assert objects["trainer"].global_step == 3 and metrics["status"] == "ok"
     logged = (tmp_path / "run" / "logs" / "metrics.csv").read_text().splitlines()[0]
@@ -164,7 +164,7 @@ def test_every_loss_trains(loss, tmp_path, scene_cache):
 
 
 def test_a_failing_sweep_job_is_recorded_and_the_sweep_goes_on(tmp_path, scene_cache):
-    done = run_cli(["train.py", "-m", *TINY, "data.scene=nonexistent,default", "system.lpips_nets=[]",
+    done = run_cli(["train.py", "-m", *TINY, "data.scene=nonexistent,default", "system.model.lpips_nets=[]",
                     f"hydra.sweep.dir={tmp_path / 'sweep'}"], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     failed = json.loads((tmp_path / "sweep" / "0" / "metrics.json").read_text())
@@ -175,10 +175,10 @@ def test_a_failing_sweep_job_is_recorded_and_the_sweep_goes_on(tmp_path, scene_c
 def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, scene_cache):
     from conftest import compose_train
 
-    from nerf_lab.report import curves as report
+    from nerf_lab.tools.report import curves as report
 
     cfg = compose_train([*TINY, f"paths.cache_dir={scene_cache}", "trainer.max_steps=6", "trainer.val_check_interval=2",
-                         "system.lpips_nets=[]"], tmp_path / "run")
+                         "system.model.lpips_nets=[]"], tmp_path / "run")
     train(cfg)
     curve = report.read_curve(tmp_path / "run", "tiny")
     assert len(curve.minutes) == 3  # validations at steps 2, 4, 6
@@ -187,14 +187,14 @@ def test_validation_logs_time_and_the_report_plots_psnr_against_it(tmp_path, sce
     assert curve.steps == 6 and curve.test_minutes >= curve.minutes[-1] - 0.001 / 60 and curve.test_psnr > 0  # json: ms
     assert curve.psnr_at(0.0) is None and curve.psnr_at(1e9) == curve.val_psnr[-1]
 
-    done = run_cli(["-m", "nerf_lab.report.curves", str(tmp_path / "run"), str(tmp_path / "run"), "--labels", "a,b",
+    done = run_cli(["-m", "nerf_lab.tools.report.curves", str(tmp_path / "run"), str(tmp_path / "run"), "--labels", "a,b",
                     "--out", str(tmp_path / "plot.png")], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "| a | 6 |" in done.stdout and "val PSNR at 10 min" in done.stdout
     import imageio.v3 as iio
     assert iio.imread(tmp_path / "plot.png").shape[-1] in (3, 4)
     assert len(json.loads((tmp_path / "plot.json").read_text())["curves"]) == 2
-    done = run_cli(["-m", "nerf_lab.report.curves", str(tmp_path / "nowhere")], ROOT, scene_cache)
+    done = run_cli(["-m", "nerf_lab.tools.report.curves", str(tmp_path / "nowhere")], ROOT, scene_cache)
     assert done.returncode == 2 and "error:" in done.stderr and "Traceback" not in done.stderr
 
 
@@ -204,7 +204,7 @@ def test_peak_rss_restarts_per_run():
     the run records that its peak counts from the process's start."""
     import sys
 
-    from nerf_lab.callbacks import peak_rss_bytes, peak_rss_since, reset_peak_rss
+    from nerf_lab.training.callbacks import peak_rss_bytes, peak_rss_since, reset_peak_rss
 
     block = torch.ones(50_000_000)  # 200 MB, touched
     block += 1
@@ -223,7 +223,7 @@ def test_every_run_records_the_machine(tiny_cfg):
     import os
 
     tiny_cfg.trainer.fast_dev_run = True
-    tiny_cfg.system.lpips_nets = []
+    tiny_cfg.system.model.lpips_nets = []
     metrics, _ = train(tiny_cfg)
     machine = metrics["cost"]["machine"]
     assert machine["torch"] == torch.__version__ and machine["device"] == "cpu"
@@ -232,7 +232,7 @@ def test_every_run_records_the_machine(tiny_cfg):
 
 
 def test_the_lr_decay_follows_a_time_budget():
-    from nerf_lab.schedules import exponential_decay, max_time_seconds
+    from nerf_lab.training.schedules import exponential_decay, max_time_seconds
 
     assert max_time_seconds("00:00:10:00") == 600 and max_time_seconds({"minutes": 2}) == 120
     assert max_time_seconds(None) is None
@@ -258,7 +258,7 @@ def test_the_lr_decay_follows_a_time_budget():
 def test_every_experiment_sweeps_end_to_end(experiment, tmp_path, scene_cache):
     """``python train.py -m experiment=<name> debug=fast``, shrunk: every job of the sweep ends ok."""
     done = run_cli(["train.py", "-m", f"experiment={experiment}", "debug=fast", "model.n_coarse=8", "model.n_fine=8",
-                    "data.batch_size=128", "data.resolution=24", "system.lpips_nets=[]", "system.turntable_frames=0",
+                    "data.batch_size=128", "data.resolution=24", "system.model.lpips_nets=[]", "system.turntable_frames=0",
                     "data.test_views=1", f"hydra.sweep.dir={tmp_path / 'sweep'}"], ROOT, scene_cache)
     assert done.returncode == 0, done.stderr[-3000:]
     jobs = [d for d in (tmp_path / "sweep").iterdir() if d.is_dir()]

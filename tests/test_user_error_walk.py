@@ -1,7 +1,7 @@
 """The walk over every user error: each expression in the package that builds a user error
 (:class:`~nerf_lab.errors.UserInputError` and its subclasses ``DatasetFormatError`` and ``SceneSpecError``) is
 reached by some test of the default suite through the command line — the error got to the one-line
-``error: …`` of :func:`nerf_lab.user_errors.exit_on_user_error` (or ``nerf_lab.simulate``'s), which notes its site,
+``error: …`` of :func:`nerf_lab.tools.user_errors.exit_on_user_error` (or ``nerf_lab.tools.simulate``'s), which notes its site,
 the command and the message. A site no test reaches is a message nobody has seen: the test names each one.
 The table of every error in ``docs/errors.md`` is written from such a run (``tests/error_table.py``); a test
 checks that it lists every site."""
@@ -23,7 +23,7 @@ from nerf_lab.errors import REPORTED_ERRORS_ENV
 def test_the_walk_finds_the_sites_it_should():
     sites = construct_sites()
     assert len(sites) > 150  # the readers, the checks, the report: a walk that finds few has lost its way
-    assert any(s.startswith("nerf_lab/config_checks.py:") for s in sites)
+    assert any(s.startswith("nerf_lab/training/config_checks.py:") for s in sites)
     assert any(s.startswith("nerf_lab/data/scene_spec.py:") for s in sites)
     ids = site_ids(sites)
     assert len(set(ids.values())) == len(sites)  # one id per site

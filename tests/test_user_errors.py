@@ -33,7 +33,7 @@ class Case:
 
 #: A run dir as far as resuming reads it before loading: its recipe and a checkpoint file.
 FAKE_RUN = {"run/.hydra/config.yaml": "seed: 0\n", "run/checkpoints/last.ckpt": "not read before the check\n"}
-#: A poses file of one view (what nerf_lab.render reads before the run).
+#: A poses file of one view (what nerf_lab.tools.render reads before the run).
 POSES = '{"camera_angle_x": 0.7, "w": 8, "h": 8, "frames": [{"transform_matrix": [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 4], [0, 0, 0, 1]]}]}'
 #: A finished run's metrics.json that says it failed (what the resolvers read).
 FAILED_RUN = {"failed/metrics.json": '{"status": "failed", "error": "out of memory", "config": {}}\n'}
@@ -56,8 +56,8 @@ CASES = [
     Case("max_skipped_in_row", ["train.py", "system.max_skipped_in_row=0"], "system.max_skipped_in_row must be >= 1, got 0"),
     Case("warmup", ["train.py", "scheduler.warmup_steps=-1"],
          "scheduler: need warmup_steps >= 0 and 0 < warmup_start_ratio <= 1, got -1, 0.01"),
-    Case("occupancy without its grid", ["train.py", "model.occupancy=true", "system.occupancy_grid=null"],
-         "model.occupancy=true needs system.occupancy_grid (conf/system/default.yaml)"),
+    Case("occupancy without its grid", ["train.py", "model.occupancy=true", "system.model.occupancy_grid=null"],
+         "model.occupancy=true needs system.model.occupancy_grid (conf/system/default.yaml)"),
     Case("threads", ["train.py", "threads=0"], "threads=0: expected auto or a whole number >= 1"),
     Case("collapse guard remedies", ["train.py", "callbacks.collapse_guard.remedies=[foo]"],
          "callbacks.collapse_guard.remedies: unknown ['foo']; the remedies are ['mse_startup', 'longer_startup', "
@@ -111,34 +111,34 @@ CASES = [
          "{tmp}/nowhere: no metrics.json (has that run finished?)"),
     Case("the wall time of a failed run", ["train.py", "trainer.max_time=${nerf_lab.train_wall_time:{tmp}/failed}"],
          "{tmp}/failed/metrics.json: that run failed (out of memory)", FAILED_RUN),
-    Case("a report over a broken metrics.json", ["-m", "nerf_lab.report", "{tmp}/broken", "--table"],
+    Case("a report over a broken metrics.json", ["-m", "nerf_lab.tools.report", "{tmp}/broken", "--table"],
          "{tmp}/broken/metrics.json: not valid JSON (Expecting value: line 1 column 12 (char 11))",
          {"broken/metrics.json": '{"status": '}),
-    Case("a report over a record that does not fit the schema", ["-m", "nerf_lab.report", "{tmp}/odd", "--table"],
+    Case("a report over a record that does not fit the schema", ["-m", "nerf_lab.tools.report", "{tmp}/odd", "--table"],
          "{tmp}/odd/metrics.json: not a nerf_lab run record (status: expected one of ok, stopped, interrupted, "
          "failed, found 'done')", {"odd/metrics.json": '{"status": "done"}'}),
-    Case("curves of a run without validation rows", ["-m", "nerf_lab.report.curves", "{tmp}/run"],
+    Case("curves of a run without validation rows", ["-m", "nerf_lab.tools.report.curves", "{tmp}/run"],
          "{tmp}/run/logs/metrics.csv: no validation rows with val/psnr and time/train_step_s",
          {"run/logs/metrics.csv": "step,train/loss\n1,0.5\n"}),
-    Case("a data check option the reader lacks", ["-m", "nerf_lab.data.check", "llff", "{tmp}", "foo=1"],
+    Case("a data check option the reader lacks", ["-m", "nerf_lab.tools.check_data", "llff", "{tmp}", "foo=1"],
          "foo=1: expected option=value with option one of factor, llffhold, bd_factor, recentre, resolution (the llff "
          "reader's)"),
-    Case("a data check background", ["-m", "nerf_lab.data.check", "blender", "{tmp}", "background=[2,0,0]"],
+    Case("a data check background", ["-m", "nerf_lab.tools.check_data", "blender", "{tmp}", "background=[2,0,0]"],
          "background=[2, 0, 0]: expected [r, g, b], 3 numbers in [0, 1]"),
-    Case("a data check dir option that is no name", ["-m", "nerf_lab.data.check", "colmap", "{tmp}", "images_dir=[1]"],
+    Case("a data check dir option that is no name", ["-m", "nerf_lab.tools.check_data", "colmap", "{tmp}", "images_dir=[1]"],
          "data.reader.images_dir must be a dir name, got [1]"),
-    Case("a data check whole-number option", ["-m", "nerf_lab.data.check", "colmap", "{tmp}", "llffhold=1.5"],
+    Case("a data check whole-number option", ["-m", "nerf_lab.tools.check_data", "colmap", "{tmp}", "llffhold=1.5"],
          "data.llffhold must be a whole number >= 0, got 1.5"),
     # the simulator
-    Case("simulate: an unknown spec key", ["-m", "nerf_lab.simulate", "out={tmp}/sim", "+scene.colour=1"],
+    Case("simulate: an unknown spec key", ["-m", "nerf_lab.tools.simulate", "out={tmp}/sim", "+scene.colour=1"],
          "invalid scene spec: unknown key 'colour' in scene spec (allowed: name, description, seed, effects, ambient, "
          "background, objects, lights, cameras, media, noise, antialiasing, volume)"),
-    Case("simulate: a bad value", ["-m", "nerf_lab.simulate", "out={tmp}/sim", "scene.cameras.views.train=-1"],
+    Case("simulate: a bad value", ["-m", "nerf_lab.tools.simulate", "out={tmp}/sim", "scene.cameras.views.train=-1"],
          "invalid scene spec: cameras.views.train: must be >= 0, got -1"),
     # rendering a saved run
-    Case("render: a checkpoint that is not there", ["-m", "nerf_lab.render", "{tmp}/x.ckpt", "{tmp}/poses.json"],
+    Case("render: a checkpoint that is not there", ["-m", "nerf_lab.tools.render", "{tmp}/x.ckpt", "{tmp}/poses.json"],
          "{tmp}/x.ckpt: no such checkpoint", {"poses.json": POSES}),
-    Case("render: a dir that is not a run", ["-m", "nerf_lab.render", "{tmp}/empty", "{tmp}/poses.json"],
+    Case("render: a dir that is not a run", ["-m", "nerf_lab.tools.render", "{tmp}/empty", "{tmp}/poses.json"],
          "{tmp}/empty is not a run dir: no .hydra/config.yaml",
          {"poses.json": POSES, "empty/notes.txt": "x"}),
     Case("precrop_frac", ["train.py", "data.precrop_frac=0"],
@@ -165,12 +165,12 @@ def test_a_user_error_is_one_line_and_exit_status_2(case, tmp_path, capsys, scen
 
 @pytest.fixture(scope="module")
 def saved_run(tmp_path_factory, scene_cache) -> Path:
-    """A tiny trained run of the default scene (recipe, checkpoints/last.ckpt): what nerf_lab.render, a
+    """A tiny trained run of the default scene (recipe, checkpoints/last.ckpt): what nerf_lab.tools.render, a
     resumed run and a distillation read."""
     from conftest import TINY, run_with_recipe
 
     out = tmp_path_factory.mktemp("saved") / "run"
-    run_with_recipe([*TINY, "trainer.max_steps=2", "system.lpips_nets=[]", "system.turntable_frames=0"], out,
+    run_with_recipe([*TINY, "trainer.max_steps=2", "system.model.lpips_nets=[]", "system.turntable_frames=0"], out,
                     scene_cache)
     return out
 
@@ -211,7 +211,7 @@ def saved_run_cases(saved_run, tmp_path_factory) -> dict[str, tuple[list[str], s
     mismatched = _checkpoint(_copy_run(run, tmp / "mismatched") / "checkpoints" / "m.ckpt",
                              {"state_dict": {"field.weight": torch.zeros(2)}, "optimizer_states": [{}], "global_step": 2,
                               "loops": {}, "lr_schedulers": []})
-    render = ["-m", "nerf_lab.render"]
+    render = ["-m", "nerf_lab.tools.render"]
     cases = [
         ("render: --path spiral of an object scene", [*render, str(run), "--path", "spiral", "--frames", "2"],
          "--path spiral is LLFF's path for a forward-facing capture (data=llff, colmap or nerfstudio); use --path "
@@ -233,7 +233,7 @@ def saved_run_cases(saved_run, tmp_path_factory) -> dict[str, tuple[list[str], s
         ("distill: a teacher of another scene", ["train.py", "model=small", "distill=teacher", f"distill.teacher={run}",
                                                  "data.scene=thin"],
          f"teacher {run} trained on another scene than this run: the simulated scenes differ (spec hash "),
-        ("bench_unbounded: a run not on a simulated capture", ["-m", "nerf_lab.bench_unbounded", str(run), "--scene",
+        ("bench_unbounded: a run not on a simulated capture", ["-m", "nerf_lab.tools.bench_unbounded", str(run), "--scene",
                                                                 str(tmp)],
          f"{run}: its test views ("),
         ("DDP with novel rays", ["train.py", "model=small", "trainer=ddp", "trainer.devices=2", "distill=teacher",
@@ -288,25 +288,25 @@ def test_a_run_dir_another_process_is_writing_is_one_line(tmp_path, capsys, scen
 
 #: A constructor's own argument check (for Python callers) that ``check_values`` reaches first from the
 #: command line: the walk counts the command below for it, which must end in check_values' one line
-#: (``nerf_lab/config_checks.py``), never in the constructor's.
+#: (``nerf_lab/training/config_checks.py``), never in the constructor's.
 PRE_CHECKED = {
-    "nerf_lab/losses.py HuberLoss.__init__ #1": ["loss=huber", "loss.delta=0"],
-    "nerf_lab/losses.py SSIMLoss.__init__ #1": ["loss=ssim", "loss.window=4"],
-    "nerf_lab/losses.py SSIMLoss.__init__ #2": ["loss=ssim", "loss.sigma=0"],
-    "nerf_lab/losses.py SSIMLoss.__init__ #3": ["loss=ssim", "loss.mse_weight=2"],
-    "nerf_lab/fields.py NeRFField.__init__ #1": ["model.field.depth=0"],
-    "nerf_lab/fields.py NeRFField.__init__ #2": ["model.field.skips=[5]"],
-    "nerf_lab/fields.py NeRFField.__init__ #3": ["model.field.density_activation=tanh"],
-    "nerf_lab/fields.py HashGridField.__init__ #1": ["model=hashgrid", "model.field.width=0"],
-    "nerf_lab/fields.py HashGridField.__init__ #2": ["model=hashgrid", "model.field.geo_features=0",
+    "nerf_lab/engine/losses.py HuberLoss.__init__ #1": ["loss=huber", "loss.delta=0"],
+    "nerf_lab/engine/losses.py SSIMLoss.__init__ #1": ["loss=ssim", "loss.window=4"],
+    "nerf_lab/engine/losses.py SSIMLoss.__init__ #2": ["loss=ssim", "loss.sigma=0"],
+    "nerf_lab/engine/losses.py SSIMLoss.__init__ #3": ["loss=ssim", "loss.mse_weight=2"],
+    "nerf_lab/engine/fields.py NeRFField.__init__ #1": ["model.field.depth=0"],
+    "nerf_lab/engine/fields.py NeRFField.__init__ #2": ["model.field.skips=[5]"],
+    "nerf_lab/engine/fields.py NeRFField.__init__ #3": ["model.field.density_activation=tanh"],
+    "nerf_lab/engine/fields.py HashGridField.__init__ #1": ["model=hashgrid", "model.field.width=0"],
+    "nerf_lab/engine/fields.py HashGridField.__init__ #2": ["model=hashgrid", "model.field.geo_features=0",
                                                      "model.field.use_viewdirs=false"],
-    "nerf_lab/hashgrid.py level_resolutions #1": ["model=hashgrid", "model.field.n_levels=0"],
-    "nerf_lab/hashgrid.py HashEncoding.__init__ #1": ["model=hashgrid", "model.field.n_features=0"],
-    "nerf_lab/hashgrid.py HashEncoding.__init__ #2": ["model=hashgrid", "model.field.method=foo"],
+    "nerf_lab/engine/hashgrid.py level_resolutions #1": ["model=hashgrid", "model.field.n_levels=0"],
+    "nerf_lab/engine/hashgrid.py HashEncoding.__init__ #1": ["model=hashgrid", "model.field.n_features=0"],
+    "nerf_lab/engine/hashgrid.py HashEncoding.__init__ #2": ["model=hashgrid", "model.field.method=foo"],
     "nerf_lab/data/datamodule.py NeRFDataModule.__init__ #2": ["data.batch_mode=foo"],
-    "nerf_lab/voxels.py checked_levels #1": ["model=voxels", "model.field.levels=[[4,4,1]]"],
-    "nerf_lab/fields.py VoxelGridField.__init__ #1": ["model=voxels", "model.field.sh_degree=4"],
-    "nerf_lab/fields.py VoxelGridField.__init__ #2": ["model=voxels", "model.field.tv_vertices=0"],
+    "nerf_lab/engine/voxels.py checked_levels #1": ["model=voxels", "model.field.levels=[[4,4,1]]"],
+    "nerf_lab/engine/fields.py VoxelGridField.__init__ #1": ["model=voxels", "model.field.sh_degree=4"],
+    "nerf_lab/engine/fields.py VoxelGridField.__init__ #2": ["model=voxels", "model.field.tv_vertices=0"],
 }
 
 
@@ -322,7 +322,7 @@ def test_a_constructor_guard_is_reached_by_the_config_checks_first(site, tmp_pat
     status, err = run_command_line(["train.py", *PRE_CHECKED[site], f"hydra.run.dir={tmp_path}/out"], capsys)
     assert status == 2 and err.startswith("error: ") and err.count("\n") == 1, err[-3000:]
     reported = [json.loads(line)["site"] for line in log.read_text().splitlines()[before:]]
-    assert reported and all(s.startswith("nerf_lab/config_checks.py:") for s in reported), reported
+    assert reported and all(s.startswith("nerf_lab/training/config_checks.py:") for s in reported), reported
 
 
 # ---------------------------------------------------------------------- a simulated capture, mistreated

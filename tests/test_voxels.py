@@ -8,8 +8,8 @@ import torch
 import torch.nn.functional as F
 
 from nerf_lab.errors import UserInputError
-from nerf_lab.fields import VoxelGridField
-from nerf_lab.voxels import checked_levels, grid_corners, interpolate, level_offsets, total_variation, vertex_count
+from nerf_lab.engine.fields import VoxelGridField
+from nerf_lab.engine.voxels import checked_levels, grid_corners, interpolate, level_offsets, total_variation, vertex_count
 
 SHAPES = [(3, 4, 5), (6, 2, 3)]
 
@@ -96,8 +96,8 @@ def test_voxel_field_shapes_range_box_and_packed_evaluation(sh_degree):
 
 
 def test_a_few_voxel_training_steps_lower_the_loss_with_total_variation():
-    from nerf_lab.optim import adam
-    from nerf_lab.volume_rendering import RaySamplingConfig, render_rays
+    from nerf_lab.training.optim import adam
+    from nerf_lab.engine.volume_rendering import RaySamplingConfig, render_rays
 
     torch.manual_seed(6)
     field = VoxelGridField(aabb=(-1.5,) * 3 + (1.5,) * 3, levels=[[8, 8, 8], [16, 16, 16]], tv_weight=1e-3,

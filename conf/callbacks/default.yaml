@@ -7,10 +7,10 @@ model_checkpoint:
   save_top_k: 1
   every_n_train_steps: 500
 cost_meter:
-  _target_: nerf_lab.callbacks.CostMeter
+  _target_: nerf_lab.training.callbacks.CostMeter
 # Ctrl-C or SIGTERM: save checkpoints/last.ckpt and a metrics.json with status interrupted and the resume command
 interrupt_checkpoint:
-  _target_: nerf_lab.callbacks.InterruptCheckpoint
+  _target_: nerf_lab.training.callbacks.InterruptCheckpoint
 progress_bar:
   _target_: lightning.pytorch.callbacks.TQDMProgressBar
   refresh_rate: 10
@@ -20,7 +20,7 @@ lr_monitor:
 # Watches fixed foreground training rays for the empty-scene collapse (docs/startup.md: Start-up); on a collapse it
 # warns, records it in metrics.json and, with restart, starts again from a fresh init with the next remedy.
 collapse_guard:
-  _target_: nerf_lab.callbacks.CollapseGuard
+  _target_: nerf_lab.training.callbacks.CollapseGuard
   check_every: 50          # steps between checks (each renders probe_rays rays, no gradient)
   probe_rays: 512
   min_step: 200            # no verdict before this step
@@ -30,7 +30,7 @@ collapse_guard:
   min_improvement_db: 0.5  # ... and fg PSNR rose less than this over those checks
   restart: true
   max_restarts: 2
-  # what each restart changes, in order, on top of the ones before (nerf_lab/remedies.py); a remedy already in
+  # what each restart changes, in order, on top of the ones before (nerf_lab/training/remedies.py); a remedy already in
   # place is passed over: mse_startup (the start-up's loss MSE), longer_startup (twice the start-up),
   # lower_lr (half the lr), next_seed
   remedies: [mse_startup, longer_startup, lower_lr, next_seed]

@@ -24,7 +24,7 @@ batch_mode: rays
 patch_size: 32
 n_patches: 1
 # The start-up (docs/startup.md: Start-up): its ray batches (and patches) come from the central precrop_frac of each
-# view, and its loss is system.startup_loss. auto: a fifth of trainer.max_steps, at most 500 steps
+# view, and its loss is system.model.startup_loss. auto: a fifth of trainer.max_steps, at most 500 steps
 precrop_steps: auto
 precrop_frac: 0.5
 precrop_seconds: auto

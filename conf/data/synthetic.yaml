@@ -12,8 +12,8 @@ batch_mode: rays
 patch_size: 32
 n_patches: 1
 # The start-up (docs/startup.md: Start-up): its ray batches (and patches) come from the central precrop_frac of each
-# view, NeRF's precrop, and its loss is system.startup_loss. auto: a fifth of trainer.max_steps, at most 500
-# steps, and with trainer.max_time at most a fifth of that budget (nerf_lab.run.startup_length)
+# view, NeRF's precrop, and its loss is system.model.startup_loss. auto: a fifth of trainer.max_steps, at most 500
+# steps, and with trainer.max_time at most a fifth of that budget (nerf_lab.training.run.startup_length)
 precrop_steps: auto
 precrop_frac: 0.5
 precrop_seconds: auto

@@ -1,11 +1,11 @@
-# Distillation from a saved teacher run (nerf_lab.distill, docs/distillation.md: Distillation):
+# Distillation from a saved teacher run (nerf_lab.training.distill, docs/distillation.md: Distillation):
 #   python train.py model=small distill=teacher distill.teacher=runs/<teacher run dir>
 # The teacher renders its targets once (every training ray and novel_views extra views); they are cached
 # under paths.cache_dir/teacher_targets, so a second student of the same teacher renders nothing.
-_target_: nerf_lab.distill.Distillation
+_target_: nerf_lab.training.distill.Distillation
 teacher: null              # a teacher run dir (its checkpoints/last.ckpt) or a .ckpt inside one
 objective:
-  _target_: nerf_lab.distill.DistillObjective
+  _target_: nerf_lab.training.distill.DistillObjective
   gt_weight: 1.0           # the zoo loss against the ground truth (0: pure distillation)
   teacher_rgb: 1.0         # the zoo loss of the student's colour against the teacher's, on training rays
   teacher_novel_rgb: 1.0   # the same on novel-view rays, where only the teacher supervises (0: no novel views)

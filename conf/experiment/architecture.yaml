@@ -1,11 +1,11 @@
 # @package _global_
 # The seed report's Tables 2-3 without distillation: the 2x128 student (model=small) against the paper's 8x256
 # field, each for N and 10N steps (the distillation grid's jobs).   python train.py -m experiment=architecture
-# [seeds=3] [scale=paper]. One factor per comparison: both fields train with the same batch, samples per ray,
-# learning rate and schedule and start-up (grid.arch_*: at scale=cpu N = 500, 256-ray batches, 32+32 samples,
+# [seeds=3] [experiment_scale=paper]. One factor per comparison: both fields train with the same batch, samples per ray,
+# learning rate and schedule and start-up (grid.arch_*: at experiment_scale=cpu N = 500, 256-ray batches, 32+32 samples,
 # the paper's lr 5e-4); the jobs' configs differ only in the field and the step count (tests/test_experiments.py).
 defaults:
-  - /scale: cpu
+  - /experiment_scale: cpu
   - /distill_grid: student_N
 model:
   n_coarse: ${grid.arch_n_coarse}

@@ -1,12 +1,12 @@
 # @package _global_
 # Settings compared at equal wall-clock time, not equal steps, at several budgets (grid.budgets: 1, 2, 5 and 10
-# minutes at scale=cpu), so that the report's PSNR-against-time plot has a curve per setting and its Pareto
+# minutes at experiment_scale=cpu), so that the report's PSNR-against-time plot has a curve per setting and its Pareto
 # frontier. Each run trains for grid.budget with its lr decay following the clock (scheduler.time_budget), so
 # a run the clock stops has decayed to its final lr all the same; its start-up is a fifth of the budget at
-# most (data.precrop_steps=auto).   python train.py -m experiment=budget [seeds=3] [scale=paper]
+# most (data.precrop_steps=auto).   python train.py -m experiment=budget [seeds=3] [experiment_scale=paper]
 #   [grid.budgets=00:00:05:00] [budget_setting=fast,hashgrid]
 defaults:
-  - /scale: cpu
+  - /experiment_scale: cpu
   - /budget_setting: fast
 trainer:
   max_steps: 1000000

@@ -1,11 +1,11 @@
 # @package _global_
 # The accuracy-per-second frontier: the vanilla MLP, the same with empty-space skipping, and the hash grid,
-# each at the same wall-clock budgets (grid.frontier_budgets: 2 and 5 minutes at scale=cpu), the lr decay
+# each at the same wall-clock budgets (grid.frontier_budgets: 2 and 5 minutes at experiment_scale=cpu), the lr decay
 # following the clock as in experiment=budget. The report's PSNR-against-time plot draws the frontier.
-#   python train.py -m experiment=frontier [seeds=3] [scale=paper] [data=blender data.root=...]
+#   python train.py -m experiment=frontier [seeds=3] [experiment_scale=paper] [data=blender data.root=...]
 # frontier_setting=mlp,mlp_occupancy,hashgrid,voxels adds the voxel grid (model=voxels)
 defaults:
-  - /scale: cpu
+  - /experiment_scale: cpu
   - /frontier_setting: mlp
 trainer:
   max_steps: 1000000

@@ -1,9 +1,9 @@
 # @package _global_
 # The seed report's Table 1: the CPU preset trained with each loss of the zoo, on the default scene.
-#   python train.py -m experiment=loss_zoo [seeds=3] [scale=paper] [data=blender data.root=...]
+#   python train.py -m experiment=loss_zoo [seeds=3] [experiment_scale=paper] [data=blender data.root=...]
 #   -> <sweep dir>/<loss>[_s<seed>]/
 defaults:
-  - /scale: cpu
+  - /experiment_scale: cpu
 trainer:
   max_steps: ${grid.steps}
 hydra:

@@ -1,14 +1,14 @@
 # @package _global_
 # The seed homework's settings A, B and C (conf/abc_setting/), on the default scene.
-#   python train.py -m experiment=settings_abc [seeds=3] [scale=paper]   -> <sweep dir>/<setting>_s<seed>/
-# An epoch is a pass over every training ray; at scale=cpu an "epoch" is grid.epoch_fraction (1/16) of one
+#   python train.py -m experiment=settings_abc [seeds=3] [experiment_scale=paper]   -> <sweep dir>/<setting>_s<seed>/
+# An epoch is a pass over every training ray; at experiment_scale=cpu an "epoch" is grid.epoch_fraction (1/16) of one
 # (trainer.limit_train_batches), so A's 16 epochs make one pass and B's and C's 8 half a pass. The seed's
-# step schedule halved the lr after every epoch, i.e. once per pass over the training rays; at scale=cpu the
+# step schedule halved the lr after every epoch, i.e. once per pass over the training rays; at experiment_scale=cpu the
 # lr is multiplied by grid.epoch_gamma (0.5 ** (1/16)) after each sixteenth of a pass, so it still halves once
 # per pass (x0.5 per sixteenth would leave 1/65536 of the lr after A's 400 steps: the 8x256 field stopped
 # learning near 9 dB train PSNR and fell to 6 once whole views came). Samples: the paper's 64 coarse, 64 importance.
 defaults:
-  - /scale: cpu
+  - /experiment_scale: cpu
   - /abc_setting: A
 system:
   scheduler_interval: epoch

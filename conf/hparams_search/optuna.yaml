@@ -4,7 +4,7 @@
 #   python train.py -m hparams_search=optuna [hydra.sweeper.n_trials=20] [hydra/launcher=joblib]
 # The study lives in multiruns/optuna/<study_name>/optuna.db; the same command again resumes it (each
 # invocation adds n_trials trials, in a sweep dir of its own beside the database); another
-# hydra.sweeper.study_name starts a new one. Report: python -m nerf_lab.report multiruns/optuna/<study_name>/*/
+# hydra.sweeper.study_name starts a new one. Report: python -m nerf_lab.tools.report multiruns/optuna/<study_name>/*/
 # A failed trial (train.py returns None; its metrics.json says why) is marked FAIL in the study and the
 # search goes on; a sweep ends with an error only when no trial of its study has completed at all.
 defaults:
@@ -23,7 +23,7 @@ hydra:
     dir: multiruns/optuna/${hydra.sweeper.study_name}/${now:%Y-%m-%d_%H-%M-%S_%f}
   callbacks:
     optuna_storage:   # SQLite makes the database file but not its dir: made before the sweeper opens it
-      _target_: nerf_lab.launchers.OptunaStorageDir
+      _target_: nerf_lab.training.launchers.OptunaStorageDir
   sweeper:
     direction: maximize          # train.py returns the run's test PSNR
     study_name: nerf_psnr

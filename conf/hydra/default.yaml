@@ -10,4 +10,4 @@ job:
 # an unwritable hydra.run.dir / hydra.sweep.dir is one line (exit 2) before Hydra tries to create it
 callbacks:
   run_dir_check:
-    _target_: nerf_lab.user_errors.RunDirCheck
+    _target_: nerf_lab.tools.user_errors.RunDirCheck

@@ -1,2 +1,2 @@
 # log(cosh(residual)), overflow-free.
-_target_: nerf_lab.losses.LogCoshLoss
+_target_: nerf_lab.engine.losses.LogCoshLoss

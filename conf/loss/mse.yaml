@@ -1,1 +1,1 @@
-_target_: nerf_lab.losses.MSELoss
+_target_: nerf_lab.engine.losses.MSELoss

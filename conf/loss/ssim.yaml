@@ -5,7 +5,7 @@
 # patches many batches of a mostly empty scene hold only background, whose SSIM a white render maximises, and
 # the field empties after the start-up (docs/startup.md: SSIM's collapse; tests/test_collapse.py).
 loss:
-  _target_: nerf_lab.losses.SSIMLoss
+  _target_: nerf_lab.engine.losses.SSIMLoss
   window: 7
   sigma: 1.5
   mse_weight: 0.0

@@ -3,7 +3,7 @@
 # coarse field from dying at this learning rate, which ReLU density did in 2 of 3 trial runs; its bias
 # starts at -1 so that empty space starts nearly transparent.
 field:
-  _target_: nerf_lab.fields.NeRFField
+  _target_: nerf_lab.engine.fields.NeRFField
   depth: 3
   width: 128
   skips: []
@@ -12,11 +12,11 @@ field:
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_activation: softplus
   density_bias: -1.0
-  fuse_linear_relu: true   # matmul + bias + ReLU as one oneDNN kernel on the CPU (nerf_lab/fused.py)
+  fuse_linear_relu: true   # matmul + bias + ReLU as one oneDNN kernel on the CPU (nerf_lab/engine/fused.py)
 # The coarse pass only has to find the surfaces for the importance samples: a smaller field does that,
 # and the fine field gets most of the compute.
 coarse_field:
-  _target_: nerf_lab.fields.NeRFField
+  _target_: nerf_lab.engine.fields.NeRFField
   depth: 2
   width: 64
   skips: []
@@ -35,5 +35,5 @@ lr: 5.0e-3
 # and opacity and depth maps say nothing (docs/startup.md: Start-up). Precrop (conf/data) is what prevents the collapse.
 last_interval: far
 micro_batch: 256
-occupancy: false   # true: skip the samples in empty space (an occupancy grid over aabb; nerf_lab/occupancy.py)
+occupancy: false   # true: skip the samples in empty space (an occupancy grid over aabb; nerf_lab/engine/occupancy.py)
 aabb: auto         # the scene's box [x_min, y_min, z_min, x_max, y_max, z_max]; auto: from the scene

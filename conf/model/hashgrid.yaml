@@ -10,7 +10,7 @@
 defaults:
   - override /optimizer@_global_.optimizer: instant_ngp
 field:
-  _target_: nerf_lab.fields.HashGridField
+  _target_: nerf_lab.engine.fields.HashGridField
   aabb: ${model.aabb}
   n_levels: 8
   n_features: 4
@@ -23,7 +23,7 @@ field:
   color_width: 64
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_bias: 0.0
-  method: index_select   # how the table is gathered (nerf_lab/hashgrid.py; the bench times both)
+  method: index_select   # how the table is gathered (nerf_lab/engine/hashgrid.py; the bench times both)
   compile: false         # true: torch.compile the encoding (4.5x faster alone on 1 thread; docs/performance.md: Accuracy per second)
   fuse_linear_relu: true
 coarse_field: ${model.field}   # the one field renders: there is no fine pass
@@ -36,5 +36,5 @@ last_interval: far   # the background lies beyond the box
 # the step spent more time on that than on the MLPs (bench step, one thread, AMD EPYC: ~10k rays/s at 256,
 # ~21k at 1024); with a grid the kept samples are few
 micro_batch: 1024
-occupancy: true    # skip the samples in empty space (nerf_lab/occupancy.py)
+occupancy: true    # skip the samples in empty space (nerf_lab/engine/occupancy.py)
 aabb: auto         # the scene's box [x_min, y_min, z_min, x_max, y_max, z_max]; auto: from the scene

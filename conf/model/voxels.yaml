@@ -1,12 +1,12 @@
 # A dense voxel grid and nothing else (DVGO, Sun et al. 2022; Plenoxels, Fridovich-Keil et al. 2022): each
 # sample's log-density and colour are read from the 8 vertices of its cell on two summed levels
-# (nerf_lab/voxels.py), no MLP; one field, no fine pass, no occupancy grid. Made for a
+# (nerf_lab/engine/voxels.py), no MLP; one field, no fine pass, no occupancy grid. Made for a
 # forward-facing capture in NDC, whose box is [-1, 1]^3 with the image across x and y: the fine level has
 # about half the image's pixels across, and fewer vertices in depth (NDC's z is disparity).
 defaults:
   - override /optimizer@_global_.optimizer: instant_ngp
 field:
-  _target_: nerf_lab.fields.VoxelGridField
+  _target_: nerf_lab.engine.fields.VoxelGridField
   aabb: ${model.aabb}
   levels: [[64, 48, 32], [256, 192, 64]]   # [nx, ny, nz] vertices per level, summed
   sh_degree: 0          # the colour's spherical harmonics of the view direction (0: none)

@@ -1,7 +1,7 @@
-# Adam (nerf_lab/optim.py): the NeRF paper's betas and epsilon, no weight decay; the step size is the model
+# Adam (nerf_lab/training/optim.py): the NeRF paper's betas and epsilon, no weight decay; the step size is the model
 # preset's (model.lr). A model preset that trains with other settings chooses another optimizer config in its
 # defaults list (model=hashgrid: optimizer=instant_ngp).
-_target_: nerf_lab.optim.adam
+_target_: nerf_lab.training.optim.adam
 _partial_: true
 lr: ${model.lr}
 betas: [0.9, 0.999]

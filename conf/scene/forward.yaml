@@ -1,5 +1,5 @@
 # The default scene seen as a forward-facing capture (as LLFF's are): the cameras on a 40° arc of azimuth and
-# 5-20° of elevation, all facing one way. Written in LLFF's layout (python -m nerf_lab.simulate scene=forward
+# 5-20° of elevation, all facing one way. Written in LLFF's layout (python -m nerf_lab.tools.simulate scene=forward
 # out=<dir> format=llff) it is read as forward-facing and trains in NDC (data=llff).
 name: forward
 description: the default scene's primitives, the cameras on a 40-degree arc facing one way

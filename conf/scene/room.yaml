@@ -1,7 +1,7 @@
 # A 360° capture's kind of scene: the default scene's primitives in the middle of a room whose walls (eight
 # coloured panels, 10 units away) and checkered floor surround the orbit, under a sky: everything the cameras
 # see is scene, out to 14 units, and most of it beyond the cameras' own radius of 4. Written as COLMAP data
-# (python -m nerf_lab.simulate scene=room out=<dir> format=colmap) it trains as an unbounded 360° capture.
+# (python -m nerf_lab.tools.simulate scene=room out=<dir> format=colmap) it trains as an unbounded 360° capture.
 name: room
 description: the default primitives inside a room of coloured walls and a checkered floor
 seed: 0

@@ -1,7 +1,7 @@
 # Multi-process data-parallel training (DDP): python train.py trainer=ddp [trainer.devices=N]
 # The default trainer plus Lightning's DDP strategy: one process per device (GPUs: NCCL; CPU: gloo, chosen
 # by Lightning from the accelerator). Lightning starts the other processes itself by re-running train.py
-# with this job's overrides in this job's run dir (nerf_lab.run.ddp_child_command; also in a multirun).
+# with this job's overrides in this job's run dir (nerf_lab.training.run.ddp_child_command; also in a multirun).
 #
 # data.batch_size stays the rays of one optimiser step, across all processes: each of the W processes trains
 # its own batch_size / W of every step's batch (batch_size must divide by W), DDP averages their gradients,

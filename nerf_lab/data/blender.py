@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from nerf_lab.cameras import Camera, focal_from_fov
+from nerf_lab.engine.cameras import Camera, focal_from_fov
 from nerf_lab.errors import UserInputError
 
 
@@ -44,7 +44,7 @@ class ViewSet:
 
     @property
     def cameras(self) -> "Camera":
-        """What the ray functions of :mod:`nerf_lab.cameras` take for all views: intrinsics (n, 4) or the focal."""
+        """What the ray functions of :mod:`nerf_lab.engine.cameras` take for all views: intrinsics (n, 4) or the focal."""
         return self.intrinsics if self.intrinsics is not None else self.focal
 
     def camera(self, k: int) -> "Camera":
@@ -266,13 +266,18 @@ def blender_frames(blender_dir: Path) -> list[tuple[str, int, dict, float, Path]
             raise DatasetFormatError(f"{meta_path}: file not found (a Blender-format scene dir holds "
                                      f"transforms_train.json and transforms_test.json)")
         meta = read_transforms(meta_path)
-        for k, frame in enumerate(meta["frames"]):
-            file_path = frame.get("file_path")
-            if not isinstance(file_path, str) or not file_path.strip():
-                raise DatasetFormatError(f"{meta_path}: frames[{k}].file_path must be a non-empty string (its image, "
-                                         f"relative to the json), got {_describe(file_path)}")
-            frames.append((split, k, frame, float(meta["camera_angle_x"]), meta_path))
+        _check_file_paths(meta, meta_path, required=True)
+        frames.extend((split, k, frame, float(meta["camera_angle_x"]), meta_path) for k, frame in enumerate(meta["frames"]))
     return frames
+
+
+def _check_file_paths(meta: dict, meta_path: Path, required: bool) -> None:
+    """Every frame's ``file_path`` a non-empty string (one that has none passes unless ``required``)."""
+    for k, frame in enumerate(meta["frames"]):
+        file_path = frame.get("file_path")
+        if (required or "file_path" in frame) and (not isinstance(file_path, str) or not file_path.strip()):
+            raise DatasetFormatError(f"{meta_path}: frames[{k}].file_path must be a non-empty string (an image "
+                                     f"path relative to the json), got {_describe(file_path)}")
 
 
 def _has_no_frames(path: Path) -> bool:
@@ -316,11 +321,7 @@ def _split_transforms(root: Path, meta_path: Path) -> dict:
         raise DatasetFormatError(f"{meta_path}: file not found (a Blender-format scene dir holds "
                                  f"transforms_train.json, transforms_val.json and transforms_test.json)")
     meta = read_transforms(meta_path)
-    for k, frame in enumerate(meta["frames"]):
-        file_path = frame.get("file_path")
-        if "file_path" in frame and (not isinstance(file_path, str) or not file_path.strip()):
-            raise DatasetFormatError(f"{meta_path}: frames[{k}].file_path must be a non-empty string (an image "
-                                     f"path relative to the json), got {_describe(file_path)}")
+    _check_file_paths(meta, meta_path, required=False)
     return meta
 
 
@@ -411,21 +412,28 @@ def blend_and_resize(rgba: np.ndarray, background: np.ndarray, rgb_out: Tensor, 
     alpha_out.copy_(resize_images(torch.from_numpy(alpha)[None], height, width)[0, ..., 0])
 
 
-def _read_depth(path: Path, shape: tuple[int, int], where: str) -> np.ndarray:
-    """A view's exact depth map (``<image stem>_depth.npy``): an (H, W) array like its image."""
-    expected = f"an array written by numpy.save with its image's shape {tuple(shape)}"
+def read_npy(path: Path, expected: str, named: str, unreadable: str) -> np.ndarray:
+    """The array of a ``.npy`` file (never a pickle), or one DatasetFormatError: ``unreadable (the OS's
+    reason)`` for a file that cannot be read, ``named is not a .npy file`` / ``is not a readable .npy array``,
+    each saying what was ``expected``."""
     try:
         with open(path, "rb") as f:
             magic = f.read(6)
     except OSError as err:
-        raise DatasetFormatError(f"{where}: cannot read depth map {path} ({err.strerror or err})") from None
+        raise DatasetFormatError(f"{unreadable} ({err.strerror or err})") from None
     if magic != b"\x93NUMPY":
-        raise DatasetFormatError(f"{where}: depth map {path} is not a .npy file, expected {expected}")
+        raise DatasetFormatError(f"{named} is not a .npy file, expected {expected}")
     try:
-        depth = np.load(path, allow_pickle=False)
+        return np.load(path, allow_pickle=False)
     except Exception as err:  # noqa: BLE001 - any failure to parse the file is a bad file
-        raise DatasetFormatError(f"{where}: depth map {path} is not a readable .npy array "
-                                 f"({_first_line(err)})") from None
+        raise DatasetFormatError(f"{named} is not a readable .npy array ({_first_line(err)}), "
+                                 f"expected {expected}") from None
+
+
+def _read_depth(path: Path, shape: tuple[int, int], where: str) -> np.ndarray:
+    """A view's exact depth map (``<image stem>_depth.npy``): an (H, W) array like its image."""
+    expected = f"an array written by numpy.save with its image's shape {tuple(shape)}"
+    depth = read_npy(path, expected, f"{where}: depth map {path}", f"{where}: cannot read depth map {path}")
     if depth.shape != tuple(shape) or not np.issubdtype(depth.dtype, np.number):
         raise DatasetFormatError(f"{where}: depth map {path} has shape {depth.shape} ({depth.dtype}), expected "
                                  f"numbers in its image's shape {tuple(shape)}")

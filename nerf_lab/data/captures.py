@@ -240,7 +240,7 @@ def load_capture_split(capture: Capture, split: str, resolution: int | None = No
                                               capture.distortion[k][None])
             rgba = undistorted[0].numpy()
         blend_and_resize(rgba, bg, images[row], alphas[row])
-    from nerf_lab.cameras import scale_intrinsics
+    from nerf_lab.engine.cameras import scale_intrinsics
 
     intrinsics = scale_intrinsics(intrinsics, out_w / capture.width, out_h / capture.height)
     return ViewSet(poses=capture.poses[index].float(), height=out_h, width=out_w, focal=float(intrinsics[0, 0]),
@@ -251,11 +251,11 @@ def load_capture_split(capture: Capture, split: str, resolution: int | None = No
 def capture_settings(capture: Capture, resolution: int | None, ndc: bool | str = "auto",
                      scene_type: str = "auto") -> dict:
     """What a run takes from a capture for its ``auto`` settings: ``near``, ``far`` (in NDC 0 and 1),
-    ``ndc`` (the :class:`~nerf_lab.cameras.NDCCamera` fields at the working resolution, or None; ``auto``:
+    ``ndc`` (the :class:`~nerf_lab.engine.cameras.NDCCamera` fields at the working resolution, or None; ``auto``:
     on for a forward scene), ``scene_type``, ``aabb`` (the box the samples lie in: NDC's cube, or ±far about
     the origin) and ``background`` (black: a photo has no known background). ``scene_type``: ``auto`` takes
     the reader's finding, else one of :data:`SCENE_TYPES`."""
-    from nerf_lab.cameras import scale_intrinsics
+    from nerf_lab.engine.cameras import scale_intrinsics
     from nerf_lab.data.blender import target_size
 
     scene_type = str(scene_type)  # data.scene_type=360 on the command line arrives as the integer 360

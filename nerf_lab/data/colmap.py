@@ -29,7 +29,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from nerf_lab.cameras import camera_directions, focal_from_fov, scale_intrinsics
+from nerf_lab.engine.cameras import camera_directions, focal_from_fov, scale_intrinsics
 from nerf_lab.data.blender import DatasetFormatError, blender_frames, read_image
 from nerf_lab.data.captures import (
     Capture,

@@ -13,9 +13,9 @@ import torch
 from torch import Tensor
 from torch.utils.data import DataLoader, Dataset
 
-from nerf_lab.cameras import pixel_rays, rays_from_pose, spherical_pose
+from nerf_lab.engine.cameras import pixel_rays, rays_from_pose, spherical_pose
 from nerf_lab.data.blender import ViewSet, load_split
-from nerf_lab.device import rank_and_world
+from nerf_lab.engine.device import rank_and_world
 from nerf_lab.errors import UserInputError
 from nerf_lab.seeding import PRECROP_RAYS, RAY_ORDER, batches_trained, derived_seed, run_seed
 
@@ -100,7 +100,7 @@ class PatchBatches(Dataset):
 
     ``views``: the training views; their ``images`` (n, H, W, 3) are the ``rgb`` targets, and the patches'
     ``origins`` and ``directions`` are computed from the pixels cut and the views' poses and focal
-    (:func:`~nerf_lab.cameras.pixel_rays`). ``extras`` (image-shaped, (n, H, W, ...)) are cut at the same
+    (:func:`~nerf_lab.engine.cameras.pixel_rays`). ``extras`` (image-shaped, (n, H, W, ...)) are cut at the same
     pixels. With ``novel`` views (``origins``, ``directions`` and the extras, (m, H, W, ...)), each patch
     comes from a novel view with probability ``novel_fraction``; those patches follow the training ones
     and ``n_gt`` counts the rows with ``rgb``."""
@@ -211,7 +211,7 @@ def central_ray_indices(n_views: int, height: int, width: int, frac: float) -> T
 class StartupPhase:
     """The start-up of a run: its first ``steps`` steps, ended sooner where ``seconds`` of wall clock have
     passed since its first batch was drawn (a time-budgeted run's share of its budget). Its batches are NeRF's
-    precrop (the central part of each view) and its loss is ``system.startup_loss``.
+    precrop (the central part of each view) and its loss is ``system.model.startup_loss``.
 
     Which steps it covers is decided once, as the steps are drawn: the first step drawn after the clock has
     run out ends it (``end``), and it stays ended. Without ``seconds`` it is the first ``steps`` steps, a
@@ -370,7 +370,7 @@ class NeRFDataModule(pl.LightningDataModule):
             ``precrop_iters``/``precrop_frac``): on a scene that is mostly background the object then fills
             more of each batch, which keeps early training out of the empty-scene collapse (docs/startup.md: Start-up).
             0 turns it off. ``auto`` in the config is resolved before this is built
-            (:func:`nerf_lab.run.startup_length`).
+            (:func:`nerf_lab.training.run.startup_length`).
         precrop_seconds: the start-up also ends once this much wall clock has passed (a time-budgeted run's
             share of its budget); None: steps alone.
     """
@@ -403,8 +403,8 @@ class NeRFDataModule(pl.LightningDataModule):
         if (root is None) == (scene is None):
             raise UserInputError("give exactly one of data.root (a scene dir) or data.scene (a simulated scene)")
         # a real capture's reader (nerf_lab.data.captures: root -> Capture); None: the Blender format.
-        # ndc, scene_type, contraction: what nerf_lab.run.derive_settings resolved from the capture (kept for
-        # the record; the system samples from system.ndc and system.contract)
+        # ndc, scene_type, contraction: what nerf_lab.training.run.derive_settings resolved from the capture (kept for
+        # the record; the system samples from system.model.ndc and system.model.contract)
         self.reader, self.ndc, self.scene_type, self.contraction = reader, ndc, scene_type, contraction
         self.capture = None
         if batch_mode not in ("rays", "patches"):
@@ -428,7 +428,7 @@ class NeRFDataModule(pl.LightningDataModule):
         self.preprocess = preprocess or None
         self.enhanced: dict[str, Tensor] = {}
         self.clipped_fractions: dict[str, float] = {}
-        # a distillation teacher's targets (nerf_lab.distill): image-shaped, served beside the ground truth
+        # a distillation teacher's targets (nerf_lab.training.distill): image-shaped, served beside the ground truth
         self.teacher_targets: dict[str, Tensor] = {}
         self.novel_views: dict[str, Tensor] | None = None
         self.novel_fraction = 0.0
@@ -449,7 +449,7 @@ class NeRFDataModule(pl.LightningDataModule):
         self.precrop_seconds = None if precrop_seconds is None else float(precrop_seconds)
 
     def startup_summary(self) -> dict[str, int | float | None]:
-        """The start-up as the batches follow it, for metrics.json (``nerf_lab.record``)."""
+        """The start-up as the batches follow it, for metrics.json (``nerf_lab.training.record``)."""
         return {"precrop_steps": self.precrop_steps, "precrop_seconds": self.precrop_seconds}
 
     def prepare_data(self) -> None:
@@ -596,7 +596,7 @@ class NeRFDataModule(pl.LightningDataModule):
         """An orbit at the test cameras' mean distance and elevation around the origin; for a forward-facing
         capture (NDC) LLFF's spiral through its training cameras instead. (n_frames, 4, 4)."""
         if self.capture is not None and self.ndc:
-            from nerf_lab.cameras import spiral_path
+            from nerf_lab.engine.cameras import spiral_path
 
             return spiral_path(self.splits["train"].poses, self.capture.near, self.capture.far, n_frames)
         centres = self.splits["test"].poses[:, :3, 3].double()

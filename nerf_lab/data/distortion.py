@@ -7,7 +7,7 @@ Conventions:
 * Normalised camera coordinates ``(x, y) = (X / Z, Y / Z)`` of a point in COLMAP's / OpenCV's camera frame
   (x right, y down, z forward). A pixel of intrinsics (fx, fy, cx, cy) lies at ``(u, v) = (fx x + cx,
   fy y + cy)``, measured from the top-left corner of the image, so that the centre of pixel (row j, column i)
-  is ``(i + 0.5, j + 0.5)``: COLMAP's convention and nerf_lab's (:mod:`nerf_lab.cameras`).
+  is ``(i + 0.5, j + 0.5)``: COLMAP's convention and nerf_lab's (:mod:`nerf_lab.engine.cameras`).
 * ``coeffs`` are OpenCV's first five ``(k1, k2, p1, p2, k3)``: COLMAP's SIMPLE_RADIAL (k), RADIAL (k1, k2)
   and OPENCV (k1, k2, p1, p2) cameras are this model with the missing coefficients zero
   (:func:`nerf_lab.data.colmap.camera_intrinsics` maps them).

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from nerf_lab.cameras import camera_directions, focal_from_fov
+from nerf_lab.engine.cameras import camera_directions, focal_from_fov
 from nerf_lab.data.blender import (
     RIGID_TOLERANCE,
     DatasetFormatError,
@@ -28,6 +28,7 @@ from nerf_lab.data.blender import (
     _read_depth,
     blend_and_resize,
     blender_frames,
+    read_npy,
     check_data_dir,
     read_image,
 )
@@ -168,19 +169,7 @@ def _read_poses_bounds(path: Path) -> np.ndarray:
         raise DatasetFormatError(f"{path}: is a directory, expected {expected}")
     if not path.is_file():
         raise DatasetFormatError(f"{path}: file not found (an LLFF capture dir holds {_POSES_BOUNDS}, {expected})")
-    try:
-        with open(path, "rb") as f:
-            magic = f.read(6)
-    except OSError as err:
-        raise DatasetFormatError(f"{path}: cannot read the file ({err.strerror or err})") from None
-    if magic != b"\x93NUMPY":
-        raise DatasetFormatError(f"{path}: is not a .npy file, expected {expected}")
-    try:
-        array = np.load(path, allow_pickle=False)
-    except Exception as err:  # noqa: BLE001 - any failure to parse the file is a bad file
-        text = str(err).strip().splitlines()
-        raise DatasetFormatError(f"{path}: is not a readable .npy array ({text[0] if text else type(err).__name__}), "
-                                 f"expected {expected}") from None
+    array = read_npy(path, expected, f"{path}:", f"{path}: cannot read the file")
     if array.ndim != 2 or array.shape[1] != 17 or array.shape[0] == 0:
         raise DatasetFormatError(f"{path}: holds an array of shape {array.shape}, expected {expected}")
     if array.dtype == np.bool_ or not (np.issubdtype(array.dtype, np.integer)

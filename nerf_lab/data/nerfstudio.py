@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from nerf_lab.cameras import focal_from_fov
+from nerf_lab.engine.cameras import focal_from_fov
 from nerf_lab.data.blender import (
     DatasetFormatError,
     _as_number,
@@ -80,6 +80,30 @@ _SPLIT_KEYS = ("train_filenames", "val_filenames", "test_filenames")
 
 
 # ============================================================================================= reader
+def _frame_cameras(frames: list[dict], order: list[int], meta: dict, path: Path):
+    """Each frame's image path, intrinsics (fx, fy, cx, cy) and OpenCV distortion, in ``order``, and the one
+    image size (width, height) they share; a missing image or one of another size is a DatasetFormatError."""
+    image_paths, intrinsics, distortion, size, first = [], [], [], None, None
+    for k in order:
+        frame, where = frames[k], f"{path}: frames[{k}]"
+        image_path = (path.parent / frame["file_path"]).resolve()
+        if not image_path.is_file():
+            raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {image_path} "
+                                     f"(file_path is relative to the json's folder)")
+        width, height = _frame_size(frame, meta, path, k, image_path, check_file=first is None)
+        if size is None:
+            size, first = (width, height), k
+        elif (width, height) != size:
+            raise DatasetFormatError(
+                f"{where} ({frame['file_path']}) is {width}x{height} pixels, but frames[{first}] "
+                f"({frames[first]['file_path']}) is {size[0]}x{size[1]}: expected all images one size")
+        _check_camera_model(frame, meta, path, k)
+        intrinsics.append(_frame_intrinsics(frame, meta, path, k, width, height))
+        distortion.append(_frame_distortion(frame, meta, path, k))
+        image_paths.append(image_path)
+    return image_paths, intrinsics, distortion, size
+
+
 def read_nerfstudio(root: str | Path, llffhold: int = 8, scene_type: str = "auto", orient: bool = True) -> Capture:
     """Read a nerfstudio capture's ``transforms.json`` (its cameras; the images are read by
     :func:`~nerf_lab.data.captures.load_capture_split`).
@@ -135,25 +159,7 @@ def read_nerfstudio(root: str | Path, llffhold: int = 8, scene_type: str = "auto
     order = sorted(range(len(frames)), key=lambda k: PurePosixPath(frames[k]["file_path"]).parts)
     _applied_transform(meta, path)  # validated only: the file world is the json's
 
-    image_paths, intrinsics, distortion, size, first = [], [], [], None, None
-    for k in order:
-        frame, where = frames[k], f"{path}: frames[{k}]"
-        image_path = (folder / frame["file_path"]).resolve()
-        if not image_path.is_file():
-            raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {image_path} "
-                                     f"(file_path is relative to the json's folder)")
-        width, height = _frame_size(frame, meta, path, k, image_path, check_file=first is None)
-        if size is None:
-            size, first = (width, height), k
-        elif (width, height) != size:
-            raise DatasetFormatError(
-                f"{where} ({frame['file_path']}) is {width}x{height} pixels, but frames[{first}] "
-                f"({frames[first]['file_path']}) is {size[0]}x{size[1]}: expected all images one size")
-        _check_camera_model(frame, meta, path, k)
-        intrinsics.append(_frame_intrinsics(frame, meta, path, k, width, height))
-        distortion.append(_frame_distortion(frame, meta, path, k))
-        image_paths.append(image_path)
-    width, height = size
+    image_paths, intrinsics, distortion, (width, height) = _frame_cameras(frames, order, meta, path)
 
     file_poses = torch.tensor(np.array([frames[k]["transform_matrix"] for k in order], dtype=np.float64))
     file_poses = _snap_rigid(file_poses, path, order)

@@ -6,7 +6,7 @@ compute-and-discard). Everything is vectorised with torch (float64) over all the
 
 Stages, in order (``name`` -> when it runs):
 
-* ``rays``          pixel-centre primary rays from :func:`nerf_lab.cameras.rays_from_pose`  (no antialiasing)
+* ``rays``          pixel-centre primary rays from :func:`nerf_lab.engine.cameras.rays_from_pose`  (no antialiasing)
   ``antialiasing``  ``samples`` stratified, seeded-jittered rays per pixel, plus pixel-centre depth rays
 * ``intersect``     nearest hit per ray                                                       (no translucency)
   ``translucency``  every object's first hit per ray, sorted front to back, cut after the first opaque one
@@ -56,7 +56,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from nerf_lab.cameras import focal_from_fov, rays_from_pose, spherical_pose
+from nerf_lab.engine.cameras import focal_from_fov, rays_from_pose, spherical_pose
 from nerf_lab.data.scene_spec import (
     EFFECTS,
     SceneSpecError,

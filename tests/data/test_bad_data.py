@@ -20,7 +20,7 @@ from blender_layout import CAMERA_ANGLE_X, write_sphere_scene
 from conftest import ROOT, reader_error
 from PIL import Image
 
-from nerf_lab.cameras import orbit_poses
+from nerf_lab.engine.cameras import orbit_poses
 from nerf_lab.data.blender import DatasetFormatError, load_split, read_transforms
 
 #: /proc/self/mem opens as a regular file, but reading it at offset 0 fails (EIO) even as root: a file that
@@ -49,7 +49,7 @@ def _write(root: Path, meta, split: str = "train") -> Path:
 
 
 def _fails(root: Path, pattern: str, capsys, *options: str) -> str:
-    """``python -m nerf_lab.data.check blender ROOT [options]`` (train, val then test split) exits with status 2
+    """``python -m nerf_lab.tools.check_data blender ROOT [options]`` (train, val then test split) exits with status 2
     and one line ``error: <message>``, the message matching ``pattern`` (a regex); returns the message."""
     message = reader_error("blender", root, *options, capsys=capsys)
     assert re.search(pattern, message), message
@@ -485,7 +485,7 @@ def test_empty_split_names_the_split_file(scene, capsys):
      r"poses.json: field 'w' must be a positive whole number of pixels, got the string 'wide'"),
 ])
 def test_render_cli_rejects_a_bad_poses_file(tmp_path, capsys, poses, pattern):
-    from nerf_lab.render import main, render_poses
+    from nerf_lab.tools.render import main, render_poses
 
     path = tmp_path / "poses.json"
     path.write_text(json.dumps(poses))
@@ -501,7 +501,7 @@ def test_render_cli_rejects_a_bad_poses_file(tmp_path, capsys, poses, pattern):
 
 
 def test_render_cli_with_good_poses_still_checks_the_run(tmp_path, capsys):
-    from nerf_lab.render import main
+    from nerf_lab.tools.render import main
 
     path = tmp_path / "poses.json"
     path.write_text(json.dumps({"camera_angle_x": CAMERA_ANGLE_X, "frames": [{"transform_matrix": np.eye(4).tolist()}]}))

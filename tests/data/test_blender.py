@@ -10,7 +10,7 @@ import torch
 from blender_layout import CAMERA_ANGLE_X, write_sphere_scene
 from conftest import reader_error
 
-from nerf_lab.cameras import focal_from_fov
+from nerf_lab.engine.cameras import focal_from_fov
 from nerf_lab.data.blender import load_split, read_image, resize_images, target_size
 
 
@@ -32,7 +32,7 @@ def test_reads_resizes_and_scales_focal(lego_like):
 
 
 def test_missing_file_and_field_name_them(lego_like, tmp_path, capsys):
-    """``python -m nerf_lab.data.check blender`` reads train, val, then test: a scene whose train (and val) split
+    """``python -m nerf_lab.tools.check_data blender`` reads train, val, then test: a scene whose train (and val) split
     is fine (a small copy of the layout, 8x8) and lego_like's val (then test) file broken."""
     assert re.search("transforms_train.json: file not found", reader_error("blender", tmp_path, capsys=capsys))
     scene = write_sphere_scene(tmp_path / "scene", size=8, views={"train": 2, "val": 1, "test": 1})

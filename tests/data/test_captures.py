@@ -48,7 +48,7 @@ def test_each_reader_gives_the_blender_views_pixels_and_rays(name, simulated_cap
 
 
 def test_the_simulator_writes_each_layout_from_the_command_line(tmp_path, scene_cache):
-    from nerf_lab.simulate import main
+    from nerf_lab.tools.simulate import main
 
     for name, marker in (("llff", "poses_bounds.npy"), ("colmap", "sparse/0/cameras.bin"),
                          ("nerfstudio", "transforms.json")):
@@ -78,11 +78,11 @@ def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, 
     metrics; the readers' runs (the same pixels and rays, in their normalised worlds, black background,
     the 360 handling) stay within a few dB of the Blender run's PSNR (one seed: a sanity bound, not a
     comparison)."""
-    from nerf_lab.run import train
+    from nerf_lab.training.run import train
 
     data = "blender" if name == "blender" else name
     cfg = compose_train([*TINY, f"data={data}", f"data.root={simulated_captures[name]}", "trainer.max_steps=40",
-                         "data.val_views=1", "data.test_views=2", f"paths.cache_dir={scene_cache}", "system.lpips_nets=[]",
+                         "data.val_views=1", "data.test_views=2", f"paths.cache_dir={scene_cache}", "system.model.lpips_nets=[]",
                          *(["data.resolution=16"] if name == "blender" else [])], tmp_path / "run")
     (tmp_path / "run" / ".hydra").mkdir(parents=True)
     OmegaConf.save(cfg, tmp_path / "run" / ".hydra" / "config.yaml")  # the recipe train.py writes: the render CLI reads it
@@ -93,12 +93,12 @@ def test_a_short_run_trains_on_every_layout(name, simulated_captures, tmp_path, 
     written = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert written["quality"]["test"]["psnr"] == pytest.approx(psnr)
     if name in ("llff", "colmap"):  # the render CLI's camera paths on the run: a spiral (forced) and an orbit
-        from nerf_lab.render import main
+        from nerf_lab.tools.render import main
 
-        import nerf_lab.allocator
+        import nerf_lab.training.allocator
 
         calls = []  # the render sets up memory as the run's training did (its allocator)
-        monkeypatch.setattr(nerf_lab.allocator, "keep_freed_memory", lambda **kw: calls.append(kw) or True)
+        monkeypatch.setattr(nerf_lab.training.allocator, "keep_freed_memory", lambda **kw: calls.append(kw) or True)
         kind = "spiral" if name == "llff" else "orbit"
         out = tmp_path / kind
         assert main([str(tmp_path / "run"), "--path", kind, "--frames", "3", "--out", str(out)]) == 0
@@ -124,17 +124,17 @@ def test_a_forward_facing_capture_is_read_as_one_and_trains_in_ndc_with_the_hash
     [0, 1] with the hash grid and its occupancy grid on NDC's cube, and trains (finite, above the mean
     colour's PSNR)."""
     from nerf_lab.data.llff import read_llff
-    from nerf_lab.run import train
+    from nerf_lab.training.run import train
 
     capture = read_llff(simulated_captures["forward_llff"])
     assert capture.scene_type == "forward"
     cfg = compose_train(["model=hashgrid", "debug=fast", "data=llff", f"data.root={simulated_captures['forward_llff']}",
                          "trainer.max_steps=100", "data.batch_size=256", "model.micro_batch=256",
-                         "system.lpips_nets=[]", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
+                         "system.model.lpips_nets=[]", f"paths.cache_dir={scene_cache}"], tmp_path / "run")
     metrics, built = train(cfg)
     assert metrics["status"] == "ok"
     recipe = metrics["config"]
     assert recipe["data"]["ndc"]["width"] == 16 and (recipe["data"]["near"], recipe["data"]["far"]) == (0.0, 1.0)
     assert recipe["model"]["aabb"] == [-1.0, -1.0, -1.0, 1.0, 1.0, 1.0] and not recipe["data"]["contraction"]
-    assert built["system"].sampling.ndc is not None
+    assert built["system"].model.sampling.ndc is not None
     assert 8.0 < metrics["quality"]["test"]["psnr"] < 60.0

@@ -16,7 +16,7 @@ import yaml
 from PIL import Image
 from conftest import reader_error
 
-from nerf_lab.cameras import focal_from_fov, rays_from_pose
+from nerf_lab.engine.cameras import focal_from_fov, rays_from_pose
 from nerf_lab.data import colmap
 from nerf_lab.data.blender import read_image, read_transforms
 from nerf_lab.data.captures import apply_to_poses, holdout_split, similarity_scale
@@ -400,7 +400,7 @@ def _copy_capture(src: Path, dst: Path) -> Path:
 
 
 def _raises(root: Path, *fragments: str, capsys, **kwargs) -> str:
-    """``python -m nerf_lab.data.check colmap ROOT [option=value]`` refuses ``root`` in one line holding
+    """``python -m nerf_lab.tools.check_data colmap ROOT [option=value]`` refuses ``root`` in one line holding
     every fragment."""
     message = reader_error("colmap", root, *(f"{k}={v}" for k, v in kwargs.items()), capsys=capsys)
     for fragment in fragments:

@@ -17,7 +17,7 @@ MB = 2**20
 #: training batch, and report the peak RSS beside the peak after the imports.
 PROBE = """
 import json, sys
-from nerf_lab.callbacks import peak_rss_bytes
+from nerf_lab.training.callbacks import peak_rss_bytes
 from nerf_lab.data.datamodule import NeRFDataModule
 base = peak_rss_bytes()
 dm = NeRFDataModule(root=sys.argv[1], resolution=100, background=(1.0, 1.0, 1.0), near=2.0, far=6.0,

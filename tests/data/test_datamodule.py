@@ -6,7 +6,7 @@ import pytest
 import torch
 from blender_layout import write_sphere_scene
 
-from nerf_lab.cameras import orbit_poses
+from nerf_lab.engine.cameras import orbit_poses
 from nerf_lab.data.blender import ViewSet
 from nerf_lab.data.datamodule import (NeRFDataModule, PatchBatches, RayBatches, flat_pixel_rays, rank_share,
                                       view_rays)

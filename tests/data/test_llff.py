@@ -16,7 +16,7 @@ import yaml
 from conftest import reader_error
 from PIL import Image
 
-from nerf_lab.cameras import look_at, rays_from_pose
+from nerf_lab.engine.cameras import look_at, rays_from_pose
 from nerf_lab.data.blender import load_split
 from nerf_lab.data.captures import apply_to_poses, holdout_split
 from nerf_lab.data.llff import average_pose, classify_scene, read_llff, write_llff
@@ -256,7 +256,7 @@ def bad(tmp_path: Path, rows=None, **kwargs) -> Path:
 
 
 def fails(root: Path, pattern: str, capsys, *options: str) -> str:
-    """``python -m nerf_lab.data.check llff ROOT [options]`` exits with status 2 and one line ``error: <message>``,
+    """``python -m nerf_lab.tools.check_data llff ROOT [options]`` exits with status 2 and one line ``error: <message>``,
     the message matching ``pattern`` (a regex); returns the message."""
     message = reader_error("llff", root, *options, capsys=capsys)
     assert re.search(pattern, message), message

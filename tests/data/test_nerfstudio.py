@@ -17,7 +17,7 @@ import yaml
 from PIL import Image
 from conftest import reader_error
 
-from nerf_lab.cameras import look_at, orbit_poses, rays_from_pose
+from nerf_lab.engine.cameras import look_at, orbit_poses, rays_from_pose
 from nerf_lab.data.blender import DatasetFormatError, load_split
 from nerf_lab.data.captures import apply_to_poses, holdout_split
 from nerf_lab.data.nerfstudio import read_applied_transform, read_nerfstudio, viewing_spread_deg, write_nerfstudio

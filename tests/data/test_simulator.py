@@ -13,7 +13,7 @@ import pytest
 import torch
 import yaml
 
-from nerf_lab.cameras import look_at
+from nerf_lab.engine.cameras import look_at
 from nerf_lab.data import simulator as sim
 from nerf_lab.data.simulator import (
     SceneSpecError,
@@ -80,7 +80,7 @@ def test_sphere_depth_off_axis_matches_exact_ray():
     spec = one_object_spec({"type": "sphere", "radius": r}, res=res)
     c2w = pose_on_x(d)
     out = render_view(spec, c2w)
-    from nerf_lab.cameras import focal_from_fov, rays_from_pose
+    from nerf_lab.engine.cameras import focal_from_fov, rays_from_pose
 
     o, dirs = rays_from_pose(c2w, res, res, focal_from_fov(resolve_spec(spec)["cameras"]["camera_angle_x"], res))
     o, dirs = o.double(), dirs.double()
@@ -452,7 +452,7 @@ def test_interrupted_generation_leaves_no_cache_entry(tmp_path, monkeypatch):
 
 
 def test_cli_writes_a_scene(tmp_path, capsys):
-    from nerf_lab.simulate import main
+    from nerf_lab.tools.simulate import main
 
     rc = main(["scene=diffuse", f"out={tmp_path / 'cli'}", "scene.cameras.resolution=8",
                "scene.cameras.views={train: 1, val: 1, test: 1}", "progress=false"])
@@ -473,8 +473,8 @@ def test_nested_transform_block_is_the_same_object():
 def test_nerf_compositing_of_true_densities_agrees_with_the_simulator():
     """Feed the NeRF compositing code the true density of a Gaussian blob, densely sampled along each
     pixel's ray: its opacity matches the simulator's closed-form alpha to 1e-3 over the whole image."""
-    from nerf_lab.cameras import focal_from_fov, rays_from_pose
-    from nerf_lab.volume_rendering import composite
+    from nerf_lab.engine.cameras import focal_from_fov, rays_from_pose
+    from nerf_lab.engine.volume_rendering import composite
 
     peak, s, res = 3.0, 0.25, 9
     spec = one_object_spec(

@@ -1,0 +1,232 @@
+"""Multiresolution hash encoding (Müller et al. 2022, "Instant Neural Graphics Primitives", §3) and the
+degree-4 spherical-harmonics direction encoding its NeRF uses, in pure PyTorch.
+
+A point x in [0, 1]^3 is encoded at each of ``L`` levels with resolutions N_l = floor(N_min · b^l),
+b = exp((ln N_max − ln N_min) / (L − 1)): the 8 corners of its cell on the N_l grid index a table of ``T``
+learnable ``F``-vectors (directly where the level's (N_l + 1)^3 vertices fit in ``T``, else through the
+spatial hash ``(x_0·1 ⊕ x_1·2654435761 ⊕ x_2·805459861) mod T``), and the corner vectors are trilinearly
+interpolated. The levels' outputs are concatenated: (N, L·F).
+
+The cost on a CPU is the gather and its backward (a scatter-add into the table). ``method`` picks how:
+``index_select`` (a row gather, multiply and sum; its backward is ``index_add_`` into the table) or
+``embedding_bag`` (one fused gather + weighted sum per (level, point) bag). ``table[idx]`` (advanced
+indexing) is not offered: its backward, ``index_put_`` with accumulation, was 4× slower than
+``index_add_`` here. ``compile=True`` runs the encoding through ``torch.compile``, which fuses the index
+arithmetic (4.5× faster forward + backward alone on one thread; docs/performance.md: Accuracy per second).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from nerf_lab.errors import UserInputError
+
+#: Instant-NGP's hashing primes, one per dimension (the first is 1 for memory coherence).
+PRIMES = (1, 2654435761, 805459861)
+METHODS = ("index_select", "embedding_bag")
+
+
+def level_resolutions(n_levels: int, base_resolution: int, max_resolution: int) -> list[int]:
+    """Grid resolution of each level: floor(N_min · b^l) with the growth factor b that reaches N_max at the
+    last level (paper eq. 3). One level has N_min."""
+    if n_levels < 1 or base_resolution < 1 or max_resolution < base_resolution:
+        raise UserInputError(f"need n_levels >= 1 and 1 <= base_resolution <= max_resolution, got "
+                             f"{n_levels}, {base_resolution}, {max_resolution}")
+    if n_levels == 1:
+        return [base_resolution]
+    growth = math.exp((math.log(max_resolution) - math.log(base_resolution)) / (n_levels - 1))
+    return [int(math.floor(base_resolution * growth**level + 1e-6)) for level in range(n_levels)]
+
+
+def level_sizes(resolutions: list[int], table_size: int) -> list[int]:
+    """Table entries each level uses: its (N + 1)^3 vertices when they fit in ``table_size`` (a dense,
+    collision-free level), else ``table_size`` (a hashed level)."""
+    return [min((res + 1) ** 3, table_size) for res in resolutions]
+
+
+def level_corners(x: Tensor, resolutions: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
+    """The 8 cell corners of every point at every level: their table indices and trilinear weights.
+
+    Level-major (levels outermost), so that a gather walks one level's part of the table at a time (twice
+    as fast here as point-major order). Each corner's index and weight come from per-dimension terms
+    broadcast over the 2 × 2 × 2 corners: 2 values per dimension instead of 8 × 3.
+
+    Args:
+        x: (N, 3) in [0, 1] (clamped), float32 or float64.
+        resolutions, sizes: per level (``level_resolutions``, ``level_sizes``).
+
+    Returns:
+        indices (L, N, 8) long into the whole table (the level's offset added): row-major
+        ``x + (N_l+1)·y + (N_l+1)^2·z`` on a dense level, the spatial hash mod ``size`` on a hashed one;
+        weights (L, N, 8) in x's dtype, summing to 1 per point and level, differentiable in x.
+    """
+    n_points = x.shape[0]
+    res = torch.tensor(resolutions, dtype=x.dtype, device=x.device)[:, None, None]  # (L, 1, 1)
+    pos = x.clamp(0.0, 1.0)[None] * res  # (L, N, 3)
+    base = pos.detach().floor().clamp_max(res - 1)  # a point on the far face stays in the last cell
+    frac = pos - base
+    low = base.long()  # (L, N, 3)
+    # per dimension, the two corners' weights (1 - frac, frac) and coordinates (low, low + 1): (L, N, 3, 2)
+    dim_weights = torch.stack([1.0 - frac, frac], dim=-1)
+    dim_coords = torch.stack([low, low + 1], dim=-1)
+    weights = (dim_weights[:, :, 0, :, None, None] * dim_weights[:, :, 1, None, :, None]
+               * dim_weights[:, :, 2, None, None, :]).reshape(len(resolutions), n_points, 8)
+    dense = [(r + 1) ** 3 <= s for r, s in zip(resolutions, sizes)]
+    offsets = torch.tensor([sum(sizes[:level]) for level in range(len(sizes))], device=x.device)
+    parts = []
+    for is_dense in (True, False):  # dense levels come first (lowest resolutions), then hashed ones
+        levels = [level for level, d in enumerate(dense) if d == is_dense]
+        if not levels:
+            continue
+        c = dim_coords[levels[0] : levels[-1] + 1]  # (Lg, N, 3, 2)
+        cx, cy, cz = c[:, :, 0, :, None, None], c[:, :, 1, None, :, None], c[:, :, 2, None, None, :]
+        if is_dense:
+            stride = torch.tensor([resolutions[level] + 1 for level in levels], device=x.device)[:, None, None, None, None]
+            idx = cx + stride * cy + stride * stride * cz
+        else:
+            size = torch.tensor([sizes[level] for level in levels], device=x.device)[:, None, None, None, None]
+            idx = torch.remainder(torch.bitwise_xor(torch.bitwise_xor(cx * PRIMES[0], cy * PRIMES[1]), cz * PRIMES[2]), size)
+        parts.append(idx.reshape(len(levels), n_points, 8) + offsets[levels[0] : levels[-1] + 1, None, None])
+    return torch.cat(parts, dim=0), weights
+
+
+def hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[int],
+                method: str = "index_select") -> Tensor:
+    """Encode points with a multiresolution hash table.
+
+    Computed in the table's dtype (float32, or float64 for a gradcheck), outside any autocast region.
+
+    Args:
+        x: (N, 3) points in [0, 1]^3 (clamped).
+        table: (sum(sizes), F) every level's entries, level after level.
+        resolutions, sizes: per level (``level_resolutions``, ``level_sizes``; dense levels first).
+        method: ``index_select`` or ``embedding_bag`` (the same function; see the module docstring).
+
+    Returns:
+        (N, L·F): level 0's F features, then level 1's, …
+    """
+    assert x.ndim == 2 and x.shape[-1] == 3, f"x: expected (N, 3), got {tuple(x.shape)}"
+    assert table.ndim == 2 and table.shape[0] == sum(sizes), (
+        f"table: expected ({sum(sizes)}, F), got {tuple(table.shape)}")
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    n_points, n_levels, n_features = x.shape[0], len(resolutions), table.shape[1]
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        idx, w = level_corners(x.to(table.dtype), resolutions, sizes)  # (L, N, 8) each
+        if method == "embedding_bag":
+            features = F.embedding_bag(idx.reshape(-1, 8), table, per_sample_weights=w.reshape(-1, 8), mode="sum")
+        else:
+            corners = torch.index_select(table, 0, idx.reshape(-1)).reshape(n_levels * n_points, 8, n_features)
+            features = (corners * w.reshape(-1, 8, 1)).sum(dim=1)
+        return features.reshape(n_levels, n_points, n_features).permute(1, 0, 2).reshape(n_points, n_levels * n_features)
+
+
+class HashEncoding(nn.Module):
+    """Module form of :func:`hash_encode`: the table as one parameter, initialised uniform in ±1e-4 (as
+    the paper does). The table parameter carries ``no_weight_decay = True`` (the paper regularises the
+    MLP weights, not the table; ``nerf_lab.training.optim.adam`` reads it)."""
+
+    def __init__(self, n_levels: int = 16, n_features: int = 2, log2_table_size: int = 19,
+                 base_resolution: int = 16, max_resolution: int = 2048, method: str = "index_select",
+                 compile: bool = False) -> None:
+        super().__init__()
+        if n_features < 1 or not 1 <= log2_table_size <= 30:
+            raise UserInputError(f"need n_features >= 1 and 1 <= log2_table_size <= 30, got {n_features}, {log2_table_size}")
+        if method not in METHODS:
+            raise UserInputError(f"method must be one of {METHODS}, got {method!r}")
+        self.resolutions = level_resolutions(n_levels, base_resolution, max_resolution)
+        self.sizes = level_sizes(self.resolutions, 2**log2_table_size)
+        self.n_features, self.method, self.compile = n_features, method, bool(compile)
+        self.table = nn.Parameter(torch.empty(sum(self.sizes), n_features).uniform_(-1e-4, 1e-4))
+        self.table.no_weight_decay = True
+
+    @property
+    def out_dim(self) -> int:
+        return len(self.resolutions) * self.n_features
+
+    def forward(self, x: Tensor) -> Tensor:
+        """(N, 3) in [0, 1] -> (N, L·F) in the table's dtype."""
+        if self.compile and not torch.compiler.is_compiling():
+            return compiled_hash_encode(self.resolutions, self.sizes, self.method)(x, self.table)
+        return hash_encode(x, self.table, self.resolutions, self.sizes, self.method)
+
+
+_COMPILED: dict[tuple, object] = {}
+
+
+def compiled_hash_encode(resolutions: list[int], sizes: list[int], method: str = "index_select"):
+    """:func:`hash_encode` for one level layout through ``torch.compile`` — a function of ``(x, table)``
+    whose number of points is dynamic (one compile for every batch size) and whose layout is constant —
+    compiled once per process and layout; or, with one warning, :func:`hash_encode` itself where the
+    first compiled call fails (e.g. no C++ compiler)."""
+    key = (tuple(resolutions), tuple(sizes), method)
+    if key in _COMPILED:
+        return _COMPILED[key]
+    layout = (list(resolutions), list(sizes), method)
+
+    def encode(x: Tensor, table: Tensor) -> Tensor:
+        return hash_encode(x, table, *layout)
+
+    compiled_encode = torch.compile(encode)
+
+    def compiled(x: Tensor, table: Tensor) -> Tensor:
+        torch._dynamo.mark_dynamic(x, 0)  # the points vary (an occupancy grid's packed samples); the layout not
+        return compiled_encode(x, table)
+
+    def first_call(x: Tensor, table: Tensor) -> Tensor:
+        try:
+            out = compiled(x, table)
+            _COMPILED[key] = compiled
+        except Exception as err:  # noqa: BLE001 - whatever the compiler raises, the eager function is exact
+            import logging
+
+            first = str(err).splitlines()[0] if str(err) else type(err).__name__
+            logging.getLogger(__name__).warning("hash encoding: torch.compile failed (%s); running eagerly", first)
+            _COMPILED[key] = encode
+            out = encode(x, table)
+        return out
+
+    _COMPILED[key] = first_call
+    return first_call
+
+
+#: Real spherical-harmonics coefficients of degrees 0–3 (16 functions), as tiny-cuda-nn evaluates them.
+_SH_C0 = 0.28209479177387814
+_SH_C1 = 0.48860251190291987
+
+
+def spherical_harmonics(d: Tensor) -> Tensor:
+    """The 16 real spherical harmonics of degrees 0–3 at unit directions (Instant-NGP's direction encoding,
+    "degree 4"), orthonormal over the sphere: E[Y_i Y_j] = δ_ij / (4π) for uniform directions.
+
+    Args:
+        d: (..., 3) unit vectors.
+
+    Returns:
+        (..., 16), float32 at least.
+    """
+    assert d.shape[-1] == 3, f"d: expected (..., 3), got {tuple(d.shape)}"
+    with torch.autocast(device_type=d.device.type, enabled=False):
+        d = d.to(torch.promote_types(d.dtype, torch.float32))
+        x, y, z = d.unbind(-1)
+        xx, yy, zz = x * x, y * y, z * z
+        return torch.stack([
+            torch.full_like(x, _SH_C0),
+            -_SH_C1 * y, _SH_C1 * z, -_SH_C1 * x,
+            1.0925484305920792 * x * y,
+            -1.0925484305920792 * y * z,
+            0.94617469575755997 * zz - 0.31539156525251999,
+            -1.0925484305920792 * x * z,
+            0.54627421529603959 * (xx - yy),
+            0.59004358992664352 * y * (-3.0 * xx + yy),
+            2.8906114426405538 * x * y * z,
+            0.45704579946446572 * y * (1.0 - 5.0 * zz),
+            0.3731763325901154 * z * (5.0 * zz - 3.0),
+            0.45704579946446572 * x * (1.0 - 5.0 * zz),
+            1.4453057213202769 * z * (xx - yy),
+            0.59004358992664352 * x * (-xx + 3.0 * yy),
+        ], dim=-1)

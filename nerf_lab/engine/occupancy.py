@@ -1,0 +1,203 @@
+"""Empty-space skipping: a binary occupancy grid over the scene's box, kept from the field's density.
+
+As nerfacc's ``OccupancyGrid`` estimator (Li et al. 2023) does: every ``update_every`` training steps the
+grid evaluates the field's density at one random point in each of a set of cells — every cell during the
+first ``warmup_steps`` steps, afterwards a random quarter of all cells and a random quarter of the
+occupied ones — and keeps, per cell, the running maximum of that density's opacity over one sample
+interval, decayed by ``decay`` at each visit. A cell is occupied while its value is at least the smaller of
+``threshold`` and the grid's mean (so that a field dense nowhere yet still keeps its densest cells).
+From its first update on, samples that fall in an unoccupied cell (or outside the box) are dropped before
+the field is evaluated (:func:`evaluate_field`), in training and in rendering; they count as density 0.
+A dropped cell is still re-measured (every update during the warm-up, a random quarter after), so a cell
+the field fills later comes back.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import torch
+from torch import Tensor, nn
+
+
+def checked_box(aabb: Sequence[float]) -> list[float]:
+    """A scene box (x_min, y_min, z_min, x_max, y_max, z_max) as floats; ValueError unless each max > min."""
+    aabb = [float(v) for v in aabb]
+    if len(aabb) != 6 or any(hi <= lo for lo, hi in zip(aabb[:3], aabb[3:])):
+        raise ValueError(f"aabb must be [x_min, y_min, z_min, x_max, y_max, z_max] with max > min, got {aabb}")
+    return aabb
+
+
+def box_coordinates(points: Tensor, aabb: Tensor) -> tuple[Tensor, Tensor]:
+    """Points in the box's unit coordinates and whether they lie inside it.
+
+    Args:
+        points: (..., 3); aabb: (6,) (x_min, y_min, z_min, x_max, y_max, z_max).
+
+    Returns:
+        unit (..., 3) float32, in [0, 1] inside the box; inside (...) bool.
+    """
+    lo, hi = aabb[:3], aabb[3:]
+    unit = (points.float() - lo) / (hi - lo)
+    return unit, ((unit >= 0) & (unit <= 1)).all(dim=-1)
+
+
+def kept_samples(occupancy: "OccupancyGrid | None", points: Tensor) -> Tensor | None:
+    """Which samples (R, S, 3) an occupancy grid keeps, (R, S) bool; None (every sample) without a grid or
+    before its first update."""
+    return occupancy.occupied_at(points) if occupancy is not None and occupancy.active else None
+
+
+class OccupancyGrid(nn.Module):
+    """A ``resolution``³ grid over the box ``aabb`` = (x_min, y_min, z_min, x_max, y_max, z_max).
+
+    ``step_size`` is the sample interval the opacity is measured over (the system passes its coarse
+    spacing, (far − near) / n_coarse). The grid's state (per-cell values, occupancy, whether it skips yet)
+    is in buffers, so it is saved in checkpoints and moves with the module. ``chunk``: points per density
+    call in an update (16,384: one hash-grid update's peak RSS rose 118 MB where 65,536 took 395 MB).
+    """
+
+    def __init__(self, aabb: Sequence[float], resolution: int = 64, update_every: int = 16, warmup_steps: int = 256,
+                 decay: float = 0.8, threshold: float = 0.01, step_size: float = 0.1, chunk: int = 16384) -> None:
+        super().__init__()
+        aabb = checked_box(aabb)
+        if resolution < 1 or update_every < 1 or warmup_steps < 0 or not 0 < decay <= 1 or threshold <= 0 or step_size <= 0:
+            raise ValueError("occupancy grid: need resolution >= 1, update_every >= 1, warmup_steps >= 0, "
+                             f"0 < decay <= 1, threshold > 0, step_size > 0; got {resolution}, {update_every}, "
+                             f"{warmup_steps}, {decay}, {threshold}, {step_size}")
+        self.resolution, self.update_every, self.warmup_steps = int(resolution), int(update_every), int(warmup_steps)
+        self.decay, self.threshold, self.step_size, self.chunk = float(decay), float(threshold), float(step_size), int(chunk)
+        self.register_buffer("aabb", torch.tensor(aabb, dtype=torch.float32))
+        n_cells = self.resolution**3
+        self.register_buffer("values", torch.zeros(n_cells))  # running max of each cell's opacity
+        self.register_buffer("occupied", torch.ones(n_cells, dtype=torch.bool))
+        self.register_buffer("skipping", torch.zeros((), dtype=torch.bool))  # true from the first update on
+
+    @property
+    def active(self) -> bool:
+        """Whether samples are dropped yet (from the first update on)."""
+        return bool(self.skipping)
+
+    def occupied_fraction(self) -> float:
+        return float(self.occupied.float().mean())
+
+    def cell_of(self, points: Tensor) -> tuple[Tensor, Tensor]:
+        """Flat cell index of each point and whether it lies inside the box.
+
+        Args:
+            points: (..., 3).
+
+        Returns:
+            index (...) long in [0, resolution³) (clamped for points outside); inside (...) bool.
+        """
+        unit, inside = box_coordinates(points, self.aabb)
+        cell = (unit * self.resolution).long().clamp(0, self.resolution - 1)
+        index = (cell[..., 0] * self.resolution + cell[..., 1]) * self.resolution + cell[..., 2]
+        return index, inside
+
+    def occupied_at(self, points: Tensor) -> Tensor:
+        """(..., 3) points -> (...) bool: inside the box and in an occupied cell."""
+        index, inside = self.cell_of(points)
+        return inside & self.occupied[index]
+
+    def cell_points(self, cells: Tensor, generator: torch.Generator | None = None) -> Tensor:
+        """One uniformly random point in each of ``cells`` (K,) flat indices -> (K, 3)."""
+        r = self.resolution
+        ijk = torch.stack([cells // (r * r), (cells // r) % r, cells % r], dim=-1).float()
+        jitter = torch.rand(cells.shape[0], 3, generator=generator, device=cells.device if generator is None else "cpu")
+        lo, hi = self.aabb[:3], self.aabb[3:]
+        return lo + (ijk + jitter.to(cells.device)) / r * (hi - lo)
+
+    @torch.no_grad()
+    def update(self, step: int, density: Callable[[Tensor], Tensor], generator: torch.Generator | None = None) -> bool:
+        """Re-measure cells at ``step`` when it is an update step; returns whether it was.
+
+        Args:
+            density: (K, 3) points -> (K,) densities (the field's density).
+            generator: a CPU generator for the cells and points drawn (a function of the step, so that
+                every DDP rank and a resumed run draw the same).
+        """
+        if step % self.update_every:
+            return False
+        n_cells = self.values.numel()
+        device = self.values.device
+        if step < self.warmup_steps:
+            cells = torch.arange(n_cells, device=device)
+        else:
+            some = torch.randperm(n_cells, generator=generator)[: n_cells // 4].to(device)
+            occupied = self.occupied.nonzero().squeeze(-1)
+            pick = torch.randperm(occupied.numel(), generator=generator)[: max(1, n_cells // 4)].to(device)
+            cells = torch.cat([some, occupied[pick]])
+        points = self.cell_points(cells, generator)
+        sigma = torch.cat([density(points[i : i + self.chunk]).float().reshape(-1)
+                           for i in range(0, points.shape[0], self.chunk)])
+        opacity = -torch.expm1(-sigma.clamp_min(0.0) * self.step_size)
+        self.values[cells] = torch.maximum(self.values[cells] * self.decay, opacity.nan_to_num(1.0))
+        # at least as opaque as the cut: a field of one density everywhere (a grid that starts constant) keeps
+        # every cell, where "above its mean" would keep none and the field could never learn again
+        self.occupied.copy_(self.values >= min(float(self.values.mean()), self.threshold))
+        self.skipping.fill_(True)
+        return True
+
+
+def bucket_size(n: int, steps_per_octave: int = 8) -> int:
+    """The smallest size >= ``n`` on a geometric ladder: multiples of 2^⌊log2 n⌋ / ``steps_per_octave``.
+
+    The samples an occupancy grid keeps differ in number at every step. Run at that many, every step is a
+    new shape for the field's matrix products: oneDNN builds (and caches, up to 1,024) a primitive with its
+    own scratch memory for each, and the allocator splits its heap into ever new sizes: 100 steps of
+    ``model=small model.occupancy=true`` took training's peak RSS from 0.5 to 2.06 GB (docs/performance.md:
+    Accuracy per second). Padded to this ladder, at most 1/``steps_per_octave`` more samples run (12.5% at 8),
+    and sizes repeat.
+    """
+    if n <= steps_per_octave:
+        return n
+    step = 1 << max(0, n.bit_length() - 1 - (steps_per_octave.bit_length() - 1))
+    return -(-n // step) * step
+
+
+def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor | None,
+                   with_rgb: bool = True) -> tuple[Tensor | None, Tensor, Tensor]:
+    """Evaluate a field at the samples ``keep`` marks and give the others density 0 and colour 0.
+
+    A field with ``forward_packed(points (N, 3), directions (R, 3), ray_index (N,))`` (every field of
+    ``nerf_lab.engine.fields``) is evaluated at the kept samples only; another field at every sample, its
+    outputs then zeroed where not kept (the same result, without the saving). Differentiable in the
+    field's parameters. When nothing is kept the field still runs on one sample, scaled by 0, so that
+    the loss stays connected to the parameters (a backward, and a DDP all-reduce, need that).
+
+    Args:
+        points: (R, S, 3); directions: (R, 3); keep: (R, S) bool, or None for every sample.
+        with_rgb: also the colour (else only the density, and rgb is None).
+
+    Returns:
+        rgb (R, S, 3) or None; sigma (R, S); evaluated: () long, the samples the field ran on.
+    """
+    n_rays, n_samples = points.shape[:2]
+    if keep is None or not hasattr(field, "forward_packed"):
+        rgb, sigma = field(points, directions) if with_rgb else (None, field.density(points))
+        if keep is not None:
+            sigma, rgb = sigma * keep, None if rgb is None else rgb * keep[..., None]
+        return rgb, sigma, torch.tensor(n_rays * n_samples)
+    ray_index, sample_index = keep.nonzero(as_tuple=True)
+    scale = 1.0
+    if ray_index.numel() == 0:
+        ray_index = sample_index = torch.zeros(1, dtype=torch.long, device=points.device)
+        scale = 0.0
+    n_kept = ray_index.numel()
+    padding = bucket_size(n_kept) - n_kept  # the field runs on a size it has seen before: see bucket_size
+    run_rays = torch.cat([ray_index, ray_index[:1].expand(padding)]) if padding else ray_index
+    run_samples = torch.cat([sample_index, sample_index[:1].expand(padding)]) if padding else sample_index
+    packed = points[run_rays, run_samples]  # (N + padding, 3)
+    if with_rgb:
+        rgb_packed, sigma_packed = field.forward_packed(packed, directions, run_rays)
+        rgb_packed, sigma_packed = rgb_packed[:n_kept], sigma_packed[:n_kept]
+    else:
+        rgb_packed, sigma_packed = None, field.density(packed)[:n_kept]
+    sigma = torch.zeros(n_rays, n_samples, dtype=sigma_packed.dtype, device=points.device).index_put(
+        (ray_index, sample_index), sigma_packed * scale)
+    rgb = None
+    if rgb_packed is not None:
+        rgb = torch.zeros(n_rays, n_samples, 3, dtype=rgb_packed.dtype, device=points.device).index_put(
+            (ray_index, sample_index), rgb_packed * scale)
+    return rgb, sigma, torch.tensor(0 if scale == 0.0 else ray_index.numel())

@@ -1,3 +1,0 @@
-from nerf_lab.report import main
-
-raise SystemExit(main())

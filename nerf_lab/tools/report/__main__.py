@@ -1,0 +1,3 @@
+from nerf_lab.tools.report import main
+
+raise SystemExit(main())

@@ -1,0 +1,54 @@
+"""Keep freed activation memory in the process instead of handing it back to the OS on every free.
+
+glibc's malloc serves each block above its mmap threshold (128 KiB, rising only as such blocks are freed)
+with a fresh ``mmap`` and returns it with ``munmap`` on free. A training step allocates and frees the same
+multi-MiB activation and gradient matrices hundreds of times, so every one of them is page-faulted and
+zero-filled by the kernel again: in the profile of a bf16 step that shows up as the bias copy of each
+``addmm`` and the ReLU backward running 5-50x slower than the same op on warm memory. Raising the mmap
+threshold (and the trim threshold with it) makes those blocks come from the heap, where a freed block is
+reused as it is. ``python -m nerf_lab.tools.bench`` measures the effect (docs/performance.md: Performance).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import ctypes.util
+import sys
+
+M_TRIM_THRESHOLD = -1
+M_MMAP_THRESHOLD = -3
+#: glibc's ceiling for M_MMAP_THRESHOLD on 64-bit (HEAP_MAX / 2): larger values are refused.
+GLIBC_MMAP_THRESHOLD_MAX_MB = 32
+
+
+def keep_freed_memory(mmap_threshold_mb: int = GLIBC_MMAP_THRESHOLD_MAX_MB, trim_threshold_mb: int = 1024) -> bool:
+    """Set glibc's ``M_MMAP_THRESHOLD`` and ``M_TRIM_THRESHOLD`` for this process.
+
+    Blocks up to ``mmap_threshold_mb`` come from the heap; the heap is trimmed only once ``trim_threshold_mb``
+    lies free at its top. Peak RSS is unchanged (the same blocks are live at the peak); memory freed after
+    the peak stays with the process. Returns whether both settings were applied: False (and nothing
+    changed) off Linux/glibc or for a refused value.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    if not 0 < mmap_threshold_mb <= GLIBC_MMAP_THRESHOLD_MAX_MB or trim_threshold_mb <= 0:
+        raise ValueError(f"mmap_threshold_mb must be in 1..{GLIBC_MMAP_THRESHOLD_MAX_MB} and trim_threshold_mb > 0, "
+                         f"got {mmap_threshold_mb}, {trim_threshold_mb}")
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name or "libc.so.6")
+        mallopt = libc.mallopt
+    except (OSError, AttributeError):  # musl and other libcs without mallopt
+        return False
+    mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
+    trim = min(trim_threshold_mb * 2**20, 2**31 - 1)
+    return bool(mallopt(M_MMAP_THRESHOLD, mmap_threshold_mb * 2**20)) and bool(mallopt(M_TRIM_THRESHOLD, trim))
+
+
+def apply_run_setting(cfg) -> None:
+    """Apply a run config's ``allocator`` (a ``_target_`` node, normally :func:`keep_freed_memory`; null: malloc
+    as it is): what training does before it builds anything, and the render command before it renders."""
+    if cfg.get("allocator") is not None:
+        from hydra.utils import call
+
+        call(cfg.allocator)
