@@ -1,0 +1,9 @@
+- seed=0
+- frontier_setting=mlp
+- grid.budget=00\:00\:40\:00
+- experiment=frontier
+- data=llff
+- data.root=../shared/data/fern
+- grid.frontier_budgets=00\:00\:40\:00
+- system.turntable_frames=0
+- data.val_views=1
