@@ -21,13 +21,8 @@ ERROR_CLASSES = {"UserInputError", "DatasetFormatError", "SceneSpecError"}
 _WRITER = ("a capture writer's check of the Blender scene it converts: only nerf_lab.tools.simulate format=... calls "
            "it, on the scene it has just written")
 UNREACHABLE: dict[str, str] = {
-    "nerf_lab/data/llff.py write_llff #1": _WRITER,
-    "nerf_lab/data/llff.py write_llff #2": _WRITER,
     "nerf_lab/data/blender.py blender_frames #1": _WRITER,
-    "nerf_lab/data/colmap.py write_colmap #1": _WRITER,
-    "nerf_lab/data/colmap.py write_colmap #2": _WRITER,
-    "nerf_lab/data/nerfstudio.py write_nerfstudio #1": _WRITER,
-    "nerf_lab/data/nerfstudio.py write_nerfstudio #2": _WRITER,
+    "nerf_lab/data/blender.py blender_views #1": _WRITER,
     "nerf_lab/data/colmap.py _read_bytes #1": "find_model returns only model files that exist",
     "nerf_lab/data/colmap.py _suffix #1": "find_model names only .bin and .txt files (the writers call it too)",
     "nerf_lab/data/colmap.py camera_intrinsics #1": "read_cameras reads exactly the model's parameter count "

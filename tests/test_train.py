@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 import torch
-from conftest import ROOT, TINY
+from conftest import ROOT, TINY, compose_train
 
 from nerf_lab.engine.device import cpu_has_bf16
 from nerf_lab.training.run import train
@@ -55,6 +55,21 @@ def test_lpips_missing_weights_give_null_with_a_reason(tiny_cfg, monkeypatch, ca
     assert "no alex weights here" in caplog.text
 
 
+def test_the_batches_take_the_shape_the_loss_asks_for_unless_set(tmp_path):
+    from nerf_lab.training.run import derive_settings
+
+    ssim = derive_settings(compose_train(["loss=ssim"], tmp_path))
+    assert (ssim.data.batch_mode, ssim.data.patch_size, ssim.data.n_patches) == ("patches", 8, 16)
+    assert ssim.settings_source["data.batch_mode"] == "loss"
+    huber = derive_settings(compose_train(["loss=huber"], tmp_path))
+    assert huber.data.batch_mode == "rays"
+    chosen = derive_settings(compose_train(["loss=ssim", "data.patch_size=12", "data.n_patches=4"], tmp_path))
+    assert (chosen.data.batch_mode, chosen.data.patch_size, chosen.data.n_patches) == ("patches", 12, 4)
+    assert chosen.settings_source["data.patch_size"] == "config" and chosen.settings_source["data.batch_mode"] == "loss"
+    patches_mse = derive_settings(compose_train(["data.batch_mode=patches"], tmp_path))
+    assert (patches_mse.data.batch_mode, patches_mse.data.patch_size, patches_mse.data.n_patches) == ("patches", 32, 1)
+
+
 def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
     from conftest import compose_train
 
@@ -66,7 +81,9 @@ def test_settings_come_from_the_scene_unless_set(tmp_path, scene_cache):
     assert glossy.settings_source == {"data.background": "scene", "data.near": "config", "data.far": "scene",
                                       "model.field.use_viewdirs": "scene", "model.aabb": "scene",
                                       "data.precrop_steps": "run length", "data.precrop_seconds": "run length",
+                                      "data.batch_mode": "loss", "data.patch_size": "loss", "data.n_patches": "loss",
                                       "trainer.precision": "device"}
+    assert (glossy.data.batch_mode, glossy.data.patch_size, glossy.data.n_patches) == ("rays", 32, 1)
     assert len(glossy.model.aabb) == 6 and all(lo < hi for lo, hi in zip(glossy.model.aabb[:3], glossy.model.aabb[3:]))
     assert glossy.trainer.precision == ("bf16-mixed" if cpu_has_bf16() else "32-true")  # on the CPU
     assert derive_settings(compose_train(["trainer.precision=32-true"], tmp_path)).trainer.precision == "32-true"

@@ -9,9 +9,10 @@ background: [1.0, 1.0, 1.0]
 near: 2.0                 # the NeRF paper's bounds for the Blender scenes
 far: 6.0
 batch_size: 1024
-batch_mode: rays
-patch_size: 32
-n_patches: 1
+# auto: what the loss asks for (rays; loss=ssim: sixteen 8x8 patches a step, nerf_lab/engine/losses.py)
+batch_mode: auto          # rays | patches
+patch_size: auto
+n_patches: auto
 # The start-up (docs/startup.md: Start-up): its ray batches (and patches) come from the central precrop_frac of each
 # view, NeRF's precrop, and its loss is system.model.startup_loss. auto: a fifth of trainer.max_steps, at most 500
 # steps, and with trainer.max_time at most a fifth of that budget (nerf_lab.training.run.startup_length)

@@ -18,9 +18,10 @@ ndc: auto                 # auto: NDC for a forward-facing capture; true / false
 scene_type: auto          # auto: from the cameras (forward | 360)
 contraction: auto         # auto: on for a 360° scene (mip-NeRF 360's contraction, lin-disparity samples)
 batch_size: 1024
-batch_mode: rays
-patch_size: 32
-n_patches: 1
+# auto: what the loss asks for (rays; loss=ssim: sixteen 8x8 patches a step, nerf_lab/engine/losses.py)
+batch_mode: auto          # rays | patches
+patch_size: auto
+n_patches: auto
 # The start-up (docs/startup.md: Start-up): its ray batches (and patches) come from the central precrop_frac of each
 # view, and its loss is system.model.startup_loss. auto: a fifth of trainer.max_steps, at most 500 steps
 precrop_steps: auto

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -167,6 +169,15 @@ def _frame_image_path(root: Path, file_path: str) -> Path:
     return path if path.suffix else path.with_suffix(".png")
 
 
+def read_frame_image(root: Path, frame: dict, where: str) -> tuple[Path, np.ndarray]:
+    """A frame's image file (its ``file_path`` relative to ``root``, ``.png`` where it has no suffix) and its
+    pixels, (H, W, 4) float32 RGBA in [0, 1]; a missing file is a DatasetFormatError naming ``where``."""
+    path = _frame_image_path(root, frame["file_path"])
+    if not path.is_file():
+        raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {path}")
+    return path, read_image(path, where)
+
+
 def _first_line(err: BaseException) -> str:
     text = str(err).strip().splitlines()
     return text[0] if text else type(err).__name__
@@ -280,6 +291,33 @@ def _check_file_paths(meta: dict, meta_path: Path, required: bool) -> None:
                                      f"path relative to the json), got {_describe(file_path)}")
 
 
+class BlenderView(NamedTuple):
+    """One frame of a Blender-format scene, its image decoded (:func:`blender_views`)."""
+    split: str
+    index: int             # within its split's json
+    frame: dict
+    camera_angle_x: float
+    where: str             # "<json>: frames[<index>]", for messages
+    image_path: Path
+    rgba: np.ndarray       # (H, W, 4) float32 in [0, 1]
+
+
+def blender_views(blender_dir: Path) -> Iterator[BlenderView]:
+    """The train then test frames of :func:`blender_frames`, each with its image decoded, for the writers that
+    turn a scene into a capture's layout: an image that is missing, or not the first one's size, is a
+    DatasetFormatError naming the frame."""
+    size = None
+    for split, k, frame, angle, meta_path in blender_frames(blender_dir):
+        where = f"{meta_path}: frames[{k}]"
+        path, rgba = read_frame_image(blender_dir, frame, where)
+        if size is None:
+            size = rgba.shape[:2]
+        elif rgba.shape[:2] != size:
+            raise DatasetFormatError(f"{where}: image {path} is {rgba.shape[1]}x{rgba.shape[0]} pixels, expected "
+                                     f"{size[1]}x{size[0]} like the first image: a capture's images are one size")
+        yield BlenderView(split, k, frame, angle, where, path, rgba)
+
+
 def _has_no_frames(path: Path) -> bool:
     try:
         meta = json.loads(path.read_text())
@@ -361,10 +399,7 @@ def load_split(
     first, names = None, []
     for k, frame in enumerate(frames):  # one full-size image in memory at a time
         where = f"{meta_path}: frames[{k}]"
-        image_path = _frame_image_path(root, frame["file_path"])
-        if not image_path.is_file():
-            raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {image_path}")
-        pixels = read_image(image_path, where)
+        image_path, pixels = read_frame_image(root, frame, where)
         if first is None:
             first = (image_path, pixels.shape[:2])
             height, width = pixels.shape[:2]

@@ -30,7 +30,7 @@ import torch
 from torch import Tensor
 
 from nerf_lab.engine.cameras import camera_directions, focal_from_fov, scale_intrinsics
-from nerf_lab.data.blender import DatasetFormatError, blender_frames, read_image
+from nerf_lab.data.blender import DatasetFormatError, blender_frames, blender_views, read_image
 from nerf_lab.data.captures import (
     Capture,
     classify_scene,
@@ -840,28 +840,20 @@ def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = Tr
 
     blender_dir, out = Path(blender_dir), Path(out_dir)
     model, k = _writable_model(model, distortion)
-    frames = [f[:4] for f in blender_frames(blender_dir)]
+    n_views = len(blender_frames(blender_dir))
     (out / "images").mkdir(parents=True, exist_ok=True)
     sparse = out / "sparse" / "0"
     sparse.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
-    digits = max(4, len(str(len(frames))))
+    digits = max(4, len(str(n_views)))
     images, observations = [], []  # observations: (image id, keypoint uv, xyz, rgb)
     size = focal = None
-    per_view = -(-n_points // len(frames)) if n_points > 0 else 0
-    for index, (split, j, frame, angle) in enumerate(frames):
-        source = (blender_dir / frame["file_path"])
-        source = source if source.suffix else source.with_suffix(".png")
-        where = f"{blender_dir / f'transforms_{split}.json'}: frames[{j}]"
-        if not source.is_file():
-            raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {source}")
-        rgba = read_image(source, where)
+    per_view = -(-n_points // n_views) if n_points > 0 else 0
+    for index, view in enumerate(blender_views(blender_dir)):
+        split, frame, source, rgba = view.split, view.frame, view.image_path, view.rgba
         if size is None:
             size = rgba.shape[:2]
-            focal = focal_from_fov(angle, size[1])
-        elif rgba.shape[:2] != size:
-            raise DatasetFormatError(f"{where}: image {source} is {rgba.shape[1]}x{rgba.shape[0]} pixels, expected "
-                                     f"{size[1]}x{size[0]} like the first image: all views of one size")
+            focal = focal_from_fov(view.camera_angle_x, size[1])
         intr = np.array([focal, focal, 0.5 * size[1], 0.5 * size[0]])
         pinhole_rgb = rgb = _on_white(rgba)
         if np.any(k):

@@ -24,13 +24,12 @@ from nerf_lab.engine.cameras import camera_directions, focal_from_fov
 from nerf_lab.data.blender import (
     RIGID_TOLERANCE,
     DatasetFormatError,
-    _frame_image_path,
     _read_depth,
     blend_and_resize,
     blender_frames,
+    blender_views,
     read_npy,
     check_data_dir,
-    read_image,
 )
 from nerf_lab.data.captures import Capture, check_finite, classify_scene, holdout_split, similarity, whole_number
 from nerf_lab.errors import UserInputError
@@ -296,26 +295,17 @@ def write_llff(blender_dir: str | Path, out_dir: str | Path, factor: int = 1) ->
         raise FileExistsError(f"{out}: already holds an LLFF capture ({_POSES_BOUNDS} or {image_dir.name}/): "
                               f"write into a new dir")
     background = _scene_background(blender_dir)
-    views = []  # (where, image path, focal at the frame's size, c2w (4, 4) float64)
-    for _, k, frame, angle, meta_path in blender_frames(blender_dir):
-        views.append((f"{meta_path}: frames[{k}]", _frame_image_path(blender_dir, frame["file_path"]), angle,
-                      np.array(frame["transform_matrix"], dtype=np.float64)))
-    digits = max(3, len(str(len(views) - 1)))
-    rows, size = [], None
-    for index, (where, path, angle, c2w) in enumerate(views):
-        if not path.is_file():
-            raise DatasetFormatError(f"{where}: image not found at {path}")
-        rgba = read_image(path, where)
+    digits = max(3, len(str(len(blender_frames(blender_dir)) - 1)))
+    rows = []
+    for index, view in enumerate(blender_views(blender_dir)):
+        where, path, angle, rgba = view.where, view.image_path, view.camera_angle_x, view.rgba
+        c2w = np.array(view.frame["transform_matrix"], dtype=np.float64)
         height, width = rgba.shape[:2]
-        if size is None:
-            size = (height, width)
+        if index == 0:
             if height % factor or width % factor:
                 raise ValueError(f"factor {factor} does not divide the frames' size {width}x{height} "
                                  f"({path}): images_{factor}/ would not be an exact downscale")
             image_dir.mkdir(parents=True, exist_ok=True)
-        elif (height, width) != size:
-            raise DatasetFormatError(f"{where}: image {path} is {width}x{height} pixels, expected "
-                                     f"{size[1]}x{size[0]} like the first frame: an LLFF capture's images are one size")
         rgb = torch.empty(height // factor, width // factor, 3)
         blend_and_resize(rgba, background, rgb, torch.empty(height // factor, width // factor))
         pixels = np.rint(rgb.numpy() * 255.0).clip(0, 255).astype(np.uint8)

@@ -40,9 +40,7 @@ from nerf_lab.data.blender import (
     _as_number,
     _check_pose,
     _describe,
-    _frame_image_path,
-    blender_frames,
-    read_image,
+    blender_views,
     read_json_file,
 )
 from nerf_lab.data.captures import (
@@ -502,19 +500,10 @@ def write_nerfstudio(blender_dir: str | Path, out_dir: str | Path, per_frame_int
 
     blender_dir, out = Path(blender_dir), Path(out_dir)
     (out / "images").mkdir(parents=True, exist_ok=True)
-    frames, names, cameras, size = [], {"train": [], "test": []}, [], None
-    for split, k, frame, angle, meta_path in blender_frames(blender_dir):
-        where = f"{meta_path}: frames[{k}]"
-        image_path = _frame_image_path(blender_dir, frame["file_path"])
-        if not image_path.is_file():
-            raise DatasetFormatError(f"{where}: image '{frame['file_path']}' not found at {image_path}")
-        rgba = read_image(image_path, where)
+    frames, names, cameras = [], {"train": [], "test": []}, []
+    for view in blender_views(blender_dir):
+        split, frame, angle, rgba = view.split, view.frame, view.camera_angle_x, view.rgba
         height, width = rgba.shape[:2]
-        if size is None:
-            size = (height, width)
-        elif (height, width) != size:
-            raise DatasetFormatError(f"{where}: image {image_path} is {width}x{height} pixels, expected "
-                                     f"{size[1]}x{size[0]} like the first view: all images one size")
         rgb = rgba[..., :3] * rgba[..., 3:] + (1.0 - rgba[..., 3:])
         name = f"images/frame_{len(frames):05d}.png"
         Image.fromarray(np.clip(np.rint(rgb * 255.0), 0, 255).astype(np.uint8), mode="RGB").save(out / name)

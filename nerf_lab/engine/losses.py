@@ -23,8 +23,10 @@ from nerf_lab.errors import UserInputError
 class PhotometricLoss(nn.Module):
     """Base: the residual losses work on ray and patch batches alike."""
 
-    #: True when the loss needs image structure, i.e. ``data.batch_mode=patches``.
+    #: True when the loss needs image structure, i.e. ``data.batch_mode=patches`` (what ``auto`` picks for it).
     needs_patches = False
+    #: ``data.patch_size`` and ``data.n_patches`` where they are ``auto``: the patches of a patch batch.
+    patch_size, n_patches = 32, 1
 
 
 class MSELoss(PhotometricLoss):
@@ -96,6 +98,10 @@ class SSIMLoss(PhotometricLoss):
     ``(1 − w)(1 − SSIM) + w·MSE`` with ``w = mse_weight``."""
 
     needs_patches = True
+    # Sixteen 8x8 patches (a 7x7 window) rather than four 16x16 (an 11x11 window), the same 1024 rays: with four
+    # patches many batches of a mostly empty scene hold only background, whose SSIM a white render maximises, and
+    # the field empties after the start-up (docs/startup.md: SSIM's collapse; tests/test_collapse.py).
+    patch_size, n_patches = 8, 16
 
     def __init__(self, window: int = 11, sigma: float = 1.5, mse_weight: float = 0.0) -> None:
         super().__init__()

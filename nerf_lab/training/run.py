@@ -95,9 +95,9 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
     """Fill every ``auto`` value of :data:`SCENE_DERIVED` — from the simulated scene's spec
     (``data.scene``), or for real data ``use_viewdirs = true`` and ``model.aabb`` ±(far − near)/2 —, the
     start-up's ``data.precrop_steps`` and ``data.precrop_seconds`` from the run's length
-    (:func:`startup_length`), and ``trainer.precision=auto`` from the device
+    (:func:`startup_length`), the batches' shape from the loss (:func:`batching_from_loss`), and ``trainer.precision=auto`` from the device
     (:func:`nerf_lab.engine.device.auto_precision`), and record in ``settings_source`` where each value came
-    from (``scene``, ``default``, ``run length``, ``device`` or ``config`` for a value the user set)."""
+    from (``scene``, ``default``, ``run length``, ``loss``, ``device`` or ``config`` for a value the user set)."""
     from nerf_lab.errors import UserInputError
 
     if cfg.data.get("reader") and not cfg.data.get("root"):  # before its auto values ask for a simulated scene
@@ -143,6 +143,7 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
         if auto:
             OmegaConf.update(cfg, key, value, merge=False)
         sources[key] = "run length" if auto else "config"
+    sources.update(batching_from_loss(cfg))
     if OmegaConf.select(cfg, "trainer.precision") == "auto":  # what the device supports, recorded in the recipe
         from nerf_lab.engine.device import auto_precision
 
@@ -150,6 +151,29 @@ def derive_settings(cfg: DictConfig) -> DictConfig:
         sources["trainer.precision"] = "device"
     cfg.settings_source = sources
     return cfg
+
+
+def batching_from_loss(cfg: DictConfig) -> dict[str, str]:
+    """Fill ``data.batch_mode``, ``data.patch_size`` and ``data.n_patches`` where they are ``auto`` from the loss's
+    class (``needs_patches``: patches, else rays; its ``patch_size`` and ``n_patches``); returns each key's
+    source (``loss`` or ``config``)."""
+    import hydra
+
+    try:
+        loss_class = hydra.utils.get_class(str(OmegaConf.select(cfg, "loss._target_")))
+    except Exception:  # noqa: BLE001 - a loss that cannot be found: the config checks say so, in one line
+        loss_class = None
+    wants = {"data.batch_mode": "patches" if getattr(loss_class, "needs_patches", False) else "rays",
+             "data.patch_size": getattr(loss_class, "patch_size", 32), "data.n_patches": getattr(loss_class, "n_patches", 1)}
+    sources = {}
+    for key, value in wants.items():
+        if OmegaConf.select(cfg, key, default="__absent__") == "__absent__":
+            continue
+        auto = OmegaConf.select(cfg, key) == "auto"
+        if auto:
+            OmegaConf.update(cfg, key, value, merge=False)
+        sources[key] = "loss" if auto else "config"
+    return sources
 
 
 def launched_rank_zero() -> bool:
