@@ -56,3 +56,55 @@ def test_the_check_sees_an_import_inside_a_function(tmp_path):
     module = tmp_path / "m.py"
     module.write_text("def f():\n    from nerf_lab.training.run import train\n    import nerf_lab.tools.render\n")
     assert imported_modules(module) == {"nerf_lab.training.run", "nerf_lab.tools.render"}
+
+
+def import_graph() -> dict[str, set[str]]:
+    """Each nerf_lab module -> the nerf_lab modules it imports (at its top or inside a function)."""
+    modules = {}
+    for path in PACKAGE.rglob("*.py"):
+        name = ".".join(path.relative_to(PACKAGE.parent).with_suffix("").parts).removesuffix(".__init__")
+        modules[name] = path
+    graph = {}
+    for name, path in modules.items():
+        deps = set()
+        for module in imported_modules(path):
+            while module not in modules and "." in module:  # ``from nerf_lab.x import name`` names a module x
+                module = module.rsplit(".", 1)[0]
+            if module in modules and module != name:
+                deps.add(module)
+        graph[name] = deps
+    return graph
+
+
+def cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The import cycles of ``graph``: its strongly connected components of more than one module."""
+    order, low, stack, found = {}, {}, [], []
+
+    def visit(node: str) -> None:
+        order[node] = low[node] = len(order)
+        stack.append(node)
+        for dep in graph[node]:
+            if dep not in order:
+                visit(dep)
+                low[node] = min(low[node], low[dep])
+            elif dep in stack:
+                low[node] = min(low[node], order[dep])
+        if low[node] == order[node]:
+            component = []
+            while (member := stack.pop()) != node:
+                component.append(member)
+            if component:
+                found.append(sorted([node, *component]))
+
+    for node in graph:
+        if node not in order:
+            visit(node)
+    return found
+
+
+def test_no_module_imports_one_that_imports_it_back():
+    graph = import_graph()
+    assert len(graph) > 60 and "nerf_lab.training.callbacks" in graph["nerf_lab.training.run"]  # edges are seen
+    assert not cycles(graph), cycles(graph)
+    # and the check finds a cycle where there is one
+    assert cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]

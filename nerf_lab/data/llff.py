@@ -8,6 +8,25 @@ in ``images/`` (the original resolution) and/or downscaled copies in ``images_<k
 at the ORIGINAL resolution (``images/``'s, whichever dir is read), then ``row[15:17]`` = the view's near and
 far depth bounds (of its COLMAP points). ``R``'s columns are the camera's axes in LLFF's order
 ``[down, right, backwards]``; OpenGL's ``[right, up, backwards]`` is ``[right, -down, backwards]``.
+
+What :func:`read_llff` does.
+
+Images: ``factor`` None reads ``images/`` when present, else the only ``images_<k>/`` there is (of
+several, the smallest k); ``factor`` k reads ``images_<k>/`` (for k = 1: ``images_1/``, else ``images/``).
+The images are the dir's .png/.jpg/.jpeg files (suffix in any case) sorted by name, row i of
+poses_bounds.npy belonging to the i-th. One image is opened (its header only) for the files' size; the
+intrinsics are ``focal · W / w`` (``w`` from the row), fx = fy, centred principal point (W/2, H/2).
+
+Normalisation, NeRF's (``load_llff_data``): the poses' translations and the bounds are scaled by
+``sc = 1 / (bounds.min() · bd_factor)``, so that the nearest bound is ``1 / bd_factor`` (NDC's near plane
+at 1 lies in front of every surface); then, with ``recentre``, the poses are expressed in the frame of
+their average pose (:func:`average_pose`; NeRF's ``recenter_poses``), which becomes the identity. Both
+steps are the similarity ``Capture.world_from_file`` = ``inv(average) @ diag(sc, sc, sc, 1)``:
+``apply_to_poses(world_from_file, file poses in OpenGL columns)`` is ``Capture.poses``.
+
+``near``/``far``: ``0.9 · min`` and ``1.0 · max`` of the scaled bounds (NeRF's bounds without NDC);
+``scene_type``: :func:`classify_scene`; splits: ``holdout_split(n, llffhold)`` (every llffhold-th view
+is val and test, the others train).
 """
 
 from __future__ import annotations
@@ -57,22 +76,7 @@ def read_llff(root: str | Path, factor: int | None = None, llffhold: int = 8, bd
     """Read an LLFF capture's cameras (its images are read later, by
     :func:`~nerf_lab.data.captures.load_capture_split`).
 
-    Images: ``factor`` None reads ``images/`` when present, else the only ``images_<k>/`` there is (of
-    several, the smallest k); ``factor`` k reads ``images_<k>/`` (for k = 1: ``images_1/``, else ``images/``).
-    The images are the dir's .png/.jpg/.jpeg files (suffix in any case) sorted by name, row i of
-    poses_bounds.npy belonging to the i-th. One image is opened (its header only) for the files' size; the
-    intrinsics are ``focal · W / w`` (``w`` from the row), fx = fy, centred principal point (W/2, H/2).
-
-    Normalisation, NeRF's (``load_llff_data``): the poses' translations and the bounds are scaled by
-    ``sc = 1 / (bounds.min() · bd_factor)``, so that the nearest bound is ``1 / bd_factor`` (NDC's near plane
-    at 1 lies in front of every surface); then, with ``recentre``, the poses are expressed in the frame of
-    their average pose (:func:`average_pose`; NeRF's ``recenter_poses``), which becomes the identity. Both
-    steps are the similarity ``Capture.world_from_file`` = ``inv(average) @ diag(sc, sc, sc, 1)``:
-    ``apply_to_poses(world_from_file, file poses in OpenGL columns)`` is ``Capture.poses``.
-
-    ``near``/``far``: ``0.9 · min`` and ``1.0 · max`` of the scaled bounds (NeRF's bounds without NDC);
-    ``scene_type``: :func:`classify_scene`; splits: ``holdout_split(n, llffhold)`` (every llffhold-th view
-    is val and test, the others train).
+    What it reads and how it normalises the poses: the module's docstring.
 
     Args:
         root: the capture dir, holding poses_bounds.npy and the image dir(s).

@@ -22,6 +22,19 @@ What :func:`read_nerfstudio` does with each, in short (details in its docstring)
 * ``applied_transform`` is validated (3x4 or 4x4, finite) and not undone: nerf_lab's "file world" is the
   world of the json's poses (:func:`read_applied_transform` returns it for a caller who wants COLMAP's);
 * ``depth_file_path``, ``mask_path`` and nerfstudio's ``images_N`` downscaled folders are ignored.
+
+The normalisation of :func:`read_nerfstudio` (``orient``):
+
+* ``360``: :func:`~nerf_lab.data.captures.normalise_orbit`, nerfstudio's defaults
+  (``orientation_method="up"``, centred on the poses, auto scale): +z is the cameras' mean up, the
+  origin the point nearest every optical axis, the cameras at mean distance 1 from it. ``near`` =
+  0.05, ``far`` = 4 × the largest camera distance to the centre (the background of a 360 capture is
+  unbounded; this covers 3 orbit radii beyond the far side).
+* ``forward``: LLFF's recentring, so that NDC applies: the mean camera (mean centre, mean viewing
+  direction and up) becomes the identity (looking down −z, +y up); the scale puts the focus point
+  (nearest every optical axis) at distance 1 in front of it, or, when the axes are (near) parallel or
+  meet behind the cameras, the cameras' baseline at 1 / :data:`FORWARD_DEPTH_PER_BASELINE`. ``near`` =
+  0.1, ``far`` = 2 × the largest camera distance to the focus point (NDC itself reaches infinity).
 """
 
 from __future__ import annotations
@@ -116,18 +129,7 @@ def read_nerfstudio(root: str | Path, llffhold: int = 8, scene_type: str = "auto
         orient: normalise the poses into nerf_lab's world (``world_from_file``); False keeps the json's
             world (``world_from_file`` = identity; near/far still estimated, in the json's units).
 
-    The normalisation (``orient``):
-
-    * ``360``: :func:`~nerf_lab.data.captures.normalise_orbit`, nerfstudio's defaults
-      (``orientation_method="up"``, centred on the poses, auto scale): +z is the cameras' mean up, the
-      origin the point nearest every optical axis, the cameras at mean distance 1 from it. ``near`` =
-      0.05, ``far`` = 4 × the largest camera distance to the centre (the background of a 360 capture is
-      unbounded; this covers 3 orbit radii beyond the far side).
-    * ``forward``: LLFF's recentring, so that NDC applies: the mean camera (mean centre, mean viewing
-      direction and up) becomes the identity (looking down −z, +y up); the scale puts the focus point
-      (nearest every optical axis) at distance 1 in front of it, or, when the axes are (near) parallel or
-      meet behind the cameras, the cameras' baseline at 1 / :data:`FORWARD_DEPTH_PER_BASELINE`. ``near`` =
-      0.1, ``far`` = 2 × the largest camera distance to the focus point (NDC itself reaches infinity).
+    The normalisation (``orient``) for each scene type: the module's docstring.
 
     Returns:
         a :class:`Capture`: views in the order of their ``file_path`` sorted (as nerfstudio sorts them:
