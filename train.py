@@ -10,9 +10,11 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
+from nerf_lab.training.console import one_console_for_lightning, quiet_libraries
 from nerf_lab.training.resolvers import register_resolvers
 
 register_resolvers()
+quiet_libraries()  # at import: the DDP processes and a sweep's joblib workers import this file too
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
@@ -22,6 +24,8 @@ def main(cfg: DictConfig) -> float | None:
     from nerf_lab.training.run import launched_rank_zero, resume_config, run_or_record_failure
 
     hydra_cfg = HydraConfig.get()
+    quiet_libraries()  # again here: a joblib worker may run this function without importing the file
+    one_console_for_lightning()  # Hydra has set up logging: Lightning's lines through it, once
     with exit_on_user_error():
         share_threads(cfg)  # a job of a parallel sweep takes its share of the cores, not all of them
         if cfg.get("ckpt_path"):

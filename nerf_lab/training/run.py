@@ -15,6 +15,7 @@ import lightning.pytorch as pl
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from nerf_lab.training.callbacks import CollapseGuard, CostMeter
+from nerf_lab.training.console import start_line, summary_lines
 from nerf_lab.files import write_json
 from nerf_lab.training.lightning_private import ddp_child_commands
 from nerf_lab.training.distill import Distillation
@@ -218,6 +219,8 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
     recipe = Path(cfg.paths.output_dir) / ".hydra" / "config.yaml"
     if recipe.is_file() and rank_zero:  # the run's recipe holds the values actually used
         OmegaConf.save(cfg, recipe)
+    if rank_zero:
+        log.info(start_line(cfg, hydra_choices()))
     from nerf_lab.training.allocator import apply_run_setting
 
     apply_run_setting(cfg)
@@ -248,7 +251,18 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
                         attempts=restarts, seed=cfg.seed)
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
+        for line in summary_lines(metrics, cfg.paths.output_dir):
+            log.info(line)
     return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
+
+
+def hydra_choices() -> dict[str, Any]:
+    """The config groups' choices of the Hydra job this process runs (``model``: ``fast``, ...); empty outside one."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if not HydraConfig.initialized():
+        return {}
+    return dict(HydraConfig.get().runtime.choices)
 
 
 def stopped_run(system, trainer, callbacks, cfg: DictConfig) -> "RunStopped":
