@@ -302,12 +302,12 @@ class BlenderView(NamedTuple):
     rgba: np.ndarray       # (H, W, 4) float32 in [0, 1]
 
 
-def blender_views(blender_dir: Path) -> Iterator[BlenderView]:
-    """The train then test frames of :func:`blender_frames`, each with its image decoded, for the writers that
-    turn a scene into a capture's layout: an image that is missing, or not the first one's size, is a
-    DatasetFormatError naming the frame."""
+def blender_views(blender_dir: Path, frames: list | None = None) -> Iterator[BlenderView]:
+    """The train then test frames of :func:`blender_frames` (``frames``, where the caller has read them), each
+    with its image decoded, for the writers that turn a scene into a capture's layout: an image that is
+    missing, or not the first one's size, is a DatasetFormatError naming the frame."""
     size = None
-    for split, k, frame, angle, meta_path in blender_frames(blender_dir):
+    for split, k, frame, angle, meta_path in blender_frames(blender_dir) if frames is None else frames:
         where = f"{meta_path}: frames[{k}]"
         path, rgba = read_frame_image(blender_dir, frame, where)
         if size is None:

@@ -840,7 +840,8 @@ def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = Tr
 
     blender_dir, out = Path(blender_dir), Path(out_dir)
     model, k = _writable_model(model, distortion)
-    n_views = len(blender_frames(blender_dir))
+    frames = blender_frames(blender_dir)
+    n_views = len(frames)
     (out / "images").mkdir(parents=True, exist_ok=True)
     sparse = out / "sparse" / "0"
     sparse.mkdir(parents=True, exist_ok=True)
@@ -849,7 +850,7 @@ def write_colmap(blender_dir: str | Path, out_dir: str | Path, binary: bool = Tr
     images, observations = [], []  # observations: (image id, keypoint uv, xyz, rgb)
     size = focal = None
     per_view = -(-n_points // n_views) if n_points > 0 else 0
-    for index, view in enumerate(blender_views(blender_dir)):
+    for index, view in enumerate(blender_views(blender_dir, frames)):
         split, frame, source, rgba = view.split, view.frame, view.image_path, view.rgba
         if size is None:
             size = rgba.shape[:2]

@@ -299,9 +299,10 @@ def write_llff(blender_dir: str | Path, out_dir: str | Path, factor: int = 1) ->
         raise FileExistsError(f"{out}: already holds an LLFF capture ({_POSES_BOUNDS} or {image_dir.name}/): "
                               f"write into a new dir")
     background = _scene_background(blender_dir)
-    digits = max(3, len(str(len(blender_frames(blender_dir)) - 1)))
+    frames = blender_frames(blender_dir)
+    digits = max(3, len(str(len(frames) - 1)))
     rows = []
-    for index, view in enumerate(blender_views(blender_dir)):
+    for index, view in enumerate(blender_views(blender_dir, frames)):
         where, path, angle, rgba = view.where, view.image_path, view.camera_angle_x, view.rgba
         c2w = np.array(view.frame["transform_matrix"], dtype=np.float64)
         height, width = rgba.shape[:2]

@@ -185,10 +185,12 @@ class NeRFModel(nn.Module):
             else:
                 self.metric_notes[f"lpips_{net}"] = {"available": True, "weights": weight_source(net, self.lpips_weights.get(net))}
 
-    def get_metrics_dict(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor]) -> dict:
+    def get_metrics_dict(self, out: Mapping[str, Tensor], batch: Mapping[str, Tensor],
+                         spaces: dict[str, tuple[Tensor, Tensor]] | None = None) -> dict:
         """A test view's scores: PSNR, SSIM, LPIPS and (where the scene ships depth) depth errors in the run's
-        evaluation space, and with preprocessing each image score in every space too (``psnr_enhanced``, ...)."""
-        spaces = self.evaluation_spaces(out["rgb"], batch)
+        evaluation space, and with preprocessing each image score in every space too (``psnr_enhanced``, ...).
+        ``spaces``: :meth:`evaluation_spaces` of ``out``, where the caller has them."""
+        spaces = self.evaluation_spaces(out["rgb"], batch) if spaces is None else spaces
         record: dict = {}
         for k, (space, (pred, target)) in enumerate(spaces.items()):
             scores = {"psnr": float(metrics.psnr(pred, target)), "ssim": float(metrics.ssim(pred, target)),

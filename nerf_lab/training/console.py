@@ -17,6 +17,8 @@ LIBRARY_WARNINGS = (
     # weights after the step on purpose (a resumed run continues from them)
     (r"Using ModelCheckpoint with manual optimization and every_n_train_steps", UserWarning, r"lightning\.pytorch"),
 )
+#: The loggers Lightning gives console handlers of their own at import.
+LIGHTNING_LOGGERS = ("lightning", "lightning.pytorch", "lightning.fabric")
 #: Log lines of the libraries that advertise rather than inform: logger name -> message prefixes.
 LIBRARY_LOG_LINES = {"lightning.pytorch.utilities.rank_zero": ("💡 Tip:",)}
 
@@ -54,16 +56,11 @@ def one_console_for_lightning() -> None:
         logger.propagate = True
 
 
-#: The loggers Lightning gives console handlers of their own at import.
-LIGHTNING_LOGGERS = ("lightning", "lightning.pytorch", "lightning.fabric")
-
 
 def start_line(cfg, choices: dict[str, Any] | None = None) -> str:
     """One line naming what a run trains: the scene, the model preset, the loss, the precision, the run dir."""
     data = cfg.get("data") or {}
-    scene = f"{data.get('reader') and 'capture' or 'scene'} {data.get('root') or data.get('scene')}"
-    if not data.get("root") and data.get("scene"):
-        scene += " (simulated)"
+    scene = f"capture {data.get('root')}" if data.get("root") else f"scene {data.get('scene')} (simulated)"
     choices = choices or {}
     model = choices.get("model") or _short_target(cfg.get("model", {}).get("field") or cfg.get("model", {}).get("fine_field"))
     loss = choices.get("loss") or _short_target(cfg.get("loss"))

@@ -360,8 +360,9 @@ class NeRFSystem(pl.LightningModule):
         out = self.model.render_views(batch["origins"], batch["directions"])
         self.render_seconds.append(time.perf_counter() - start)
         self.render_samples_per_ray.append(float(out["samples_per_ray"]))
-        self.test_records.append({"view": int(batch["index"]), **self.model.get_metrics_dict(out, batch)})
-        pred, target = next(iter(self.model.evaluation_spaces(out["rgb"], batch).values()))
+        spaces = self.model.evaluation_spaces(out["rgb"], batch)
+        self.test_records.append({"view": int(batch["index"]), **self.model.get_metrics_dict(out, batch, spaces)})
+        pred, target = next(iter(spaces.values()))
         self._test_renders.append({**{k: v.cpu() for k, v in out.items()}, "rgb": pred.cpu(), "gt": target.cpu()})
 
     def on_test_epoch_end(self) -> None:
