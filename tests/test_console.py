@@ -48,6 +48,9 @@ def test_the_summary_says_what_a_run_reached_cost_and_wrote(tmp_path):
     assert lines[2] == f"outputs: metrics {tmp_path / 'metrics.json'}, renders {tmp_path / 'renders' / 'test'}"
     (tmp_path / "turntable.gif").write_bytes(b"GIF89a")
     assert summary_lines(made_up_ok_record(), tmp_path)[2].endswith(f"turntable {tmp_path / 'turntable.gif'}")
+    (tmp_path / "turntable.mp4").write_bytes(b"\x00\x00\x00\x18ftypisom")  # its video, the same frames
+    assert summary_lines(made_up_ok_record(), tmp_path)[2].endswith(
+        f"renders {tmp_path / 'renders' / 'test'}, turntable {tmp_path / 'turntable.gif'} and {tmp_path / 'turntable.mp4'}")
 
 
 def test_a_run_prints_its_start_line_and_summary_and_no_library_noise(tmp_path, scene_cache, capsys):

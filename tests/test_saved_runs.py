@@ -43,6 +43,7 @@ def test_a_run_of_the_earlier_layout_loads_and_renders_as_it_did(tmp_path, scene
     model = recipe["system"].pop("model")
     model.pop("_target_")
     recipe["system"].update(model)
+    recipe["callbacks"].pop("viewer")  # the live viewer came after that layout: its recipes have none
     recipe = as_earlier_layout(recipe)
     assert recipe["system"]["_target_"] == "nerf_lab.system.NeRFSystem"
     text = yaml.safe_dump(recipe)

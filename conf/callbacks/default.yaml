@@ -34,3 +34,15 @@ collapse_guard:
   # place is passed over: mse_startup (the start-up's loss MSE), longer_startup (twice the start-up),
   # lower_lr (half the lr), next_seed
   remedies: [mse_startup, longer_startup, lower_lr, next_seed]
+# A live view of the run in the browser on the current weights (nerf_lab/training/viewer.py; pip install -e
+# '.[viewer]'): callbacks.viewer=true, or these options with callbacks.viewer.enabled=true. Frames render between
+# steps only while they have taken under max_share of the training time.
+viewer:
+  _target_: nerf_lab.training.viewer.LiveViewer
+  enabled: false
+  host: 127.0.0.1
+  port: 8080
+  preview_size: 64      # longest side in pixels while the camera moves
+  refined_size: 200     # ... once it has stood still settle_seconds
+  settle_seconds: 0.5
+  max_share: 0.05

@@ -53,7 +53,10 @@ micro_batch: ${model.micro_batch}
 # torch.compile the fields (opt-in: docs/performance.md: Performance shows where it gains and where it loses)
 compile_fields: false
 output_dir: ${paths.output_dir}
+# the test pass's turntable: turntable.gif and turntable.mp4 (H.264) of the same frames; 0 writes neither
 turntable_frames: 24
+video_fps: 24       # turntable.mp4's frames per second (> 0)
+video_quality: 8    # turntable.mp4's quality on imageio's 0-10 scale (10 best; 8 is libx264's crf 10)
 scheduler_interval: step   # the lr scheduler steps after every step, or (epoch) after every epoch
 # a step with a non-finite loss or gradient is skipped (counted in cost.skipped_steps); this many in a
 # row stop the run, keeping the last good checkpoint (docs/reliability.md: Reliability and troubleshooting)

@@ -1,8 +1,9 @@
 """Render novel views of a trained run: ``python -m nerf_lab.tools.render RUN_DIR POSES_JSON [--out DIR]``, or
 along a camera path made from the run's training cameras: ``python -m nerf_lab.tools.render RUN_DIR --path spiral``
 (LLFF's spiral, for forward-facing captures) or ``--path orbit`` (a turntable, for 360° captures and object
-scenes), ``--frames 120``: each frame's PNGs, an animated GIF of the path (rgb | depth) and the path's poses
-(``poses.json``, nerfstudio's intrinsics ``fl_x fl_y cx cy w h`` beside Blender's ``camera_angle_x``).
+scenes), ``--frames 120``: each frame's PNGs, an animated GIF of the path (``path.gif``, rgb | depth, at
+``--fps``, default 30), the path's poses (``poses.json``, nerfstudio's intrinsics ``fl_x fl_y cx cy w h`` beside
+Blender's ``camera_angle_x``) and a summary (``path.json``: seconds per frame, the files).
 
 ``POSES_JSON`` is Blender-format (``camera_angle_x`` and ``frames[*].transform_matrix``); it may hold poses
 only, with no images. Optional ``w``/``h`` fields give the image size; otherwise the run's training
@@ -10,6 +11,11 @@ resolution is used. Writes ``<stem>_rgb.png`` and ``<stem>_depth.png`` per pose,
 the depth colour map's range and the seconds each view took. Renders under the run's own precision
 (``trainer.precision``: bf16 autocast for a ``bf16-mixed`` run, as its test pass did; ``--precision 32``
 renders in float32), and through the run's occupancy grid where it has one.
+
+``--video`` also writes an H.264 MP4 of the frames (rgb | depth, as ``path.gif``): ``path.mp4`` for ``--path``,
+``<poses stem>.mp4`` for a poses json (its frames in the file's order); ``--fps`` (default: 30 for a path, the
+run's ``system.video_fps`` for a poses json) and ``--quality`` (imageio's 0-10, default the run's
+``system.video_quality``) set it (:func:`nerf_lab.visualize.save_mp4`: an odd size is padded to even).
 """
 
 from __future__ import annotations
@@ -33,10 +39,12 @@ from nerf_lab.training.saved_runs import load_system, precision_context
 
 
 def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int | None = None,
-                 height: int | None = None, precision: str | None = None) -> list[Path]:
+                 height: int | None = None, precision: str | None = None,
+                 video: tuple[float, float] | None = None) -> list[Path]:
     """Render every frame of a Blender-format poses file, under ``precision`` (a run's ``trainer.precision``;
-    None: float32). Returns the rgb PNG paths written."""
-    from nerf_lab.visualize import save_depth_png, save_png
+    None: float32); with ``video=(fps, quality)`` also ``<poses stem>.mp4``, each frame (H, 2W, 3) the colour
+    beside its colour-mapped depth, in the file's order. Returns the rgb PNG paths written."""
+    from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_mp4, save_png
 
     poses_json = Path(poses_json)
     meta = read_transforms(poses_json)
@@ -59,8 +67,16 @@ def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int
         save_png(out_dir / f"{stem}_rgb.png", out["rgb"])
         save_depth_png(out_dir / f"{stem}_depth.png", out["depth"], out["opacity"], depth_range)
         written.append(out_dir / f"{stem}_rgb.png")
+    mp4 = f"{poses_json.stem}.mp4" if video is not None else None
+    if mp4 is not None:
+        frames = [torch.cat([out["rgb"].float().cpu(), depth_to_rgb(out["depth"].float().cpu(),
+                                                                    out["opacity"].float().cpu(), depth_range)], dim=1)
+                  for _, out in renders]
+        save_mp4(out_dir / mp4, frames, *video)
     (out_dir / "depth.json").write_text(json.dumps({"depth_png_range": list(depth_range), "colormap": "turbo",
-                                                    "precision": str(precision or "32"), "seconds_per_view": seconds}))
+                                                    "precision": str(precision or "32"), "seconds_per_view": seconds,
+                                                    "mp4": mp4, "fps": video[0] if video else None,
+                                                    "mp4_quality": video[1] if video else None}))
     return written
 
 
@@ -91,14 +107,15 @@ def path_cameras(cfg, kind: str, n_frames: int) -> tuple[Tensor, Tensor, int, in
 
 
 def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, out_dir: str | Path,
-                precision: str | None = None) -> dict:
+                precision: str | None = None, fps: float = 30.0, video_quality: float | None = None) -> dict:
     """Render a camera path: ``frame_<k>_rgb.png`` and ``frame_<k>_depth.png`` per pose, ``path.gif``
-    (rgb | depth), ``poses.json``; returns a summary (frames, seconds and field evaluations per ray per frame,
-    the files)."""
+    (rgb | depth, each frame (H, 2W, 3)) at ``fps``, with ``video_quality`` (imageio's 0-10) also ``path.mp4``
+    of the same frames at ``fps``, ``poses.json``; returns the summary written to ``path.json`` (frames,
+    seconds and field evaluations per ray per frame, the files)."""
     from tqdm import tqdm
 
     from nerf_lab.files import write_text_atomically
-    from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_gif, save_png
+    from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_gif, save_mp4, save_png
 
     out_dir = Path(out_dir)
     renders, seconds, samples = [], [], []
@@ -117,7 +134,9 @@ def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, 
         save_png(out_dir / f"frame_{k:03d}_rgb.png", r["rgb"])
         save_depth_png(out_dir / f"frame_{k:03d}_depth.png", r["depth"], r["opacity"], depth_range)
         frames.append(torch.cat([r["rgb"], depth_to_rgb(r["depth"], r["opacity"], depth_range)], dim=1))
-    save_gif(out_dir / "path.gif", frames, fps=30.0)
+    save_gif(out_dir / "path.gif", frames, fps=fps)
+    if video_quality is not None:
+        save_mp4(out_dir / "path.mp4", frames, fps, video_quality)
     fx, fy, cx, cy = (float(v) for v in camera)
     poses_json = {"camera_angle_x": 2 * math.atan(0.5 * width / fx), "fl_x": fx, "fl_y": fy, "cx": cx, "cy": cy,
                   "w": width, "h": height,
@@ -126,7 +145,9 @@ def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, 
     write_text_atomically(out_dir / "poses.json", json.dumps(poses_json, indent=1))
     summary = {"frames": len(renders), "size": [height, width], "seconds_per_frame": seconds,
                "seconds_total": round(sum(seconds), 3), "samples_per_ray": samples, "depth_png_range": list(depth_range),
-               "precision": str(precision or "32"), "video": "path.gif", "poses": "poses.json"}
+               "precision": str(precision or "32"), "video": "path.gif", "fps": fps,
+               "mp4": "path.mp4" if video_quality is not None else None, "mp4_quality": video_quality,
+               "poses": "poses.json"}
     write_text_atomically(out_dir / "path.json", json.dumps(summary, indent=1))
     return summary
 
@@ -144,6 +165,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=int, help="image height (default: the json's 'h', else square)")
     parser.add_argument("--precision", choices=["run", "32"], default="run",
                         help="run: the run's trainer.precision (bf16 autocast for bf16-mixed, the default); 32: float32")
+    parser.add_argument("--video", action="store_true", help="also an H.264 MP4 of the frames (rgb | depth): "
+                        "path.mp4 for --path, <poses stem>.mp4 for a poses json")
+    parser.add_argument("--fps", type=float, help="frames per second of --path's path.gif and of --video (default: 30 "
+                        "for --path; the run's system.video_fps, else 24, for a poses json)")
+    parser.add_argument("--quality", type=float, help="--video's quality on imageio's 0-10 scale, 10 best (default: "
+                        "the run's system.video_quality, else 8)")
     args = parser.parse_args(argv)
     if (args.poses is None) == (args.path is None):
         parser.error("give a poses json or --path spiral|orbit (one of them)")
@@ -151,18 +178,23 @@ def main(argv: list[str] | None = None) -> int:
         if args.frames < 1:
             parser.error(f"--frames must be >= 1, got {args.frames}")
         with exit_on_user_error():
+            _check_video_flags(args)  # before the run is loaded
             system, cfg, ckpt = load_system(args.run, args.checkpoint)
             apply_run_setting(cfg)  # memory set up as training did, so that a render's time is the test pass's
             run_dir = Path(cfg.paths.output_dir)
             out = args.out or run_dir / "novel_views" / args.path
             precision = str(cfg.trainer.get("precision") or "32") if args.precision == "run" else "32"
             poses, camera, height, width = path_cameras(cfg, args.path, args.frames)
+            fps = args.fps if args.fps is not None else 30.0
+            quality = _run_video_quality(system, args) if args.video else None
             with torch.no_grad():
-                summary = render_path(system, poses, camera, height, width, out, precision)
+                summary = render_path(system, poses, camera, height, width, out, precision, fps, quality)
+        videos = " and ".join(name for name in (summary["video"], summary["mp4"]) if name)
         print(f"wrote a {args.path} of {summary['frames']} frames ({width}x{height}, rgb + depth, "
-              f"{summary['seconds_total']:.1f} s) and path.gif to {out}")
+              f"{summary['seconds_total']:.1f} s) and {videos} ({fps:g} fps) to {out}")
         return 0
     with exit_on_user_error():
+        _check_video_flags(args)
         meta = read_transforms(args.poses)  # a bad poses file fails before the run is loaded
         system, cfg, ckpt = load_system(args.run, args.checkpoint)
         apply_run_setting(cfg)
@@ -171,10 +203,30 @@ def main(argv: list[str] | None = None) -> int:
         height = args.height or meta.get("h") or width
         out = args.out or run_dir / "novel_views" / Path(args.poses).stem
         precision = str(cfg.trainer.get("precision") or "32") if args.precision == "run" else "32"
+        video = None
+        if args.video:
+            video = (args.fps if args.fps is not None else float(getattr(system, "video_fps", 24.0)),
+                     _run_video_quality(system, args))
         with torch.no_grad():  # an unknown size is render_poses's one-line error
-            written = render_poses(system, args.poses, out, width and int(width), height and int(height), precision)
-    print(f"wrote {len(written)} views ({width}x{height}, rgb + depth, precision {precision}) to {out}")
+            written = render_poses(system, args.poses, out, width and int(width), height and int(height), precision,
+                                   video)
+    made = f" and {Path(args.poses).stem}.mp4 ({video[0]:g} fps)" if video else ""
+    print(f"wrote {len(written)} views ({width}x{height}, rgb + depth, precision {precision}){made} to {out}")
     return 0
+
+
+def _check_video_flags(args) -> None:
+    """``--fps`` and ``--quality``, where given, as :func:`nerf_lab.visualize.save_mp4` takes them (one line
+    otherwise), before anything is loaded or rendered."""
+    from nerf_lab.visualize import check_video
+
+    check_video(30.0 if args.fps is None else args.fps, 8.0 if args.quality is None else args.quality,
+                "--fps", "--quality")
+
+
+def _run_video_quality(system, args) -> float:
+    """``--quality``, else the run's ``system.video_quality`` (8 for a run from before it had one)."""
+    return args.quality if args.quality is not None else float(getattr(system, "video_quality", 8.0))
 
 
 def _training_width(run_dir: str | Path) -> int | None:

@@ -217,7 +217,36 @@ def check_values(cfg: DictConfig) -> None:
     _check_model(problems)
     _check_data(problems)
     _check_duration(problems)
+    _check_callbacks(problems)
     problems.raise_any()
+
+
+#: The callbacks ``callbacks.<name>=true`` switches on, with their class's defaults (``conf/callbacks/default.yaml``
+#: holds each one's options and ``enabled: false``).
+SWITCHED_CALLBACKS = {"viewer": "nerf_lab.training.viewer.LiveViewer"}
+
+
+def _check_callbacks(problems: _Problems) -> None:
+    """A callback switched on by name only where it can be, the live viewer's package and options."""
+    import importlib.util
+
+    callbacks = OmegaConf.select(problems.cfg, "callbacks", default=None)
+    if not isinstance(callbacks, DictConfig):
+        return
+    for name, node in callbacks.items():
+        if node is True and name not in SWITCHED_CALLBACKS:
+            problems.add(f"callbacks.{name}", node, "a callback's config or null",
+                         f"only {', '.join(sorted(SWITCHED_CALLBACKS))} is switched on by name")
+    viewer = callbacks.get("viewer")
+    if viewer is True or (isinstance(viewer, DictConfig) and viewer.get("enabled")):
+        if importlib.util.find_spec("viser") is None:
+            problems.add("callbacks.viewer", True, "the viser package installed", "pip install -e '.[viewer]'")
+        if isinstance(viewer, DictConfig):
+            problems.check("callbacks.viewer.port", lambda v: None if _is_whole(v) and 0 <= v <= 65535 else "a port in 0..65535")
+            for key in ("preview_size", "refined_size"):
+                problems.check(f"callbacks.viewer.{key}", _whole_at_least(8))
+            problems.check("callbacks.viewer.max_share", lambda v: None if _is_number(v) and 0 < v <= 1 else "in (0, 1]")
+            problems.check("callbacks.viewer.settle_seconds", lambda v: None if _is_number(v) and v >= 0 else "a number >= 0")
 
 
 def _check_model(problems: _Problems) -> None:
@@ -354,10 +383,23 @@ def check_resume_checkpoint(cfg: DictConfig) -> None:
         raise UserInputError(f"ckpt_path={ckpt} does not fit the resumed run's config: {problem}")
 
 
+def check_loggers(cfg: DictConfig) -> None:
+    """Every logger of ``cfg.logger`` (``logger=[csv,tensorboard]``) can be built: the package a TensorBoard or
+    MLflow logger needs is installed (:func:`nerf_lab.training.loggers.missing_packages`)."""
+    from nerf_lab.training.loggers import missing_packages
+
+    missing = missing_packages(cfg.get("logger"))
+    if missing:
+        raise UserInputError("; ".join(f"logger={name} needs the {package} package: pip install -e '.[{extra}]'"
+                                       for name, package, extra in missing))
+
+
 def check_config(cfg: DictConfig) -> None:
-    """All checks that need no data: the values (:func:`check_values`), the output dir
-    (:func:`check_output_dir`) and, for a resumed run, its checkpoint (:func:`check_resume_checkpoint`)."""
+    """All checks that need no data: the values (:func:`check_values`), the loggers' packages
+    (:func:`check_loggers`), the output dir (:func:`check_output_dir`) and, for a resumed run, its checkpoint
+    (:func:`check_resume_checkpoint`)."""
     check_values(cfg)
+    check_loggers(cfg)
     output_dir = OmegaConf.select(cfg, "paths.output_dir", default=None)
     if output_dir:
         check_output_dir(output_dir)

@@ -20,7 +20,11 @@ LIBRARY_WARNINGS = (
 #: The loggers Lightning gives console handlers of their own at import.
 LIGHTNING_LOGGERS = ("lightning", "lightning.pytorch", "lightning.fabric")
 #: Log lines of the libraries that advertise rather than inform: logger name -> message prefixes.
-LIBRARY_LOG_LINES = {"lightning.pytorch.utilities.rank_zero": ("💡 Tip:",)}
+LIBRARY_LOG_LINES = {"lightning.pytorch.utilities.rank_zero": ("💡 Tip:",),
+                     # logger=mlflow: every run's store (<run dir>/mlflow.db) is new, so every run MLflow creates
+                     # its tables (on stderr, past Hydra's log) and Lightning its experiment
+                     "mlflow.store.db.utils": ("Creating initial MLflow database tables", "Updating database tables"),
+                     "lightning.pytorch.loggers.mlflow": ("Experiment with name ",)}
 
 
 class _DropPrefixes(logging.Filter):
@@ -74,7 +78,8 @@ def _short_target(node) -> str:
 
 
 def summary_lines(metrics: dict[str, Any], run_dir: str | Path) -> list[str]:
-    """A finished run in three lines: what it reached, what it cost, where its outputs are."""
+    """A finished run in three lines: what it reached, what it cost, where its outputs are; then the commands
+    that open its TensorBoard logs and MLflow store, where it has them (``logger=tensorboard``, ``logger=mlflow``)."""
     test = (metrics.get("quality") or {}).get("test") or {}
     cost = metrics.get("cost") or {}
 
@@ -84,12 +89,16 @@ def summary_lines(metrics: dict[str, Any], run_dir: str | Path) -> list[str]:
     run_dir = Path(run_dir)
     lpips = test.get("lpips_alex")
     outputs = [f"metrics {run_dir / 'metrics.json'}", f"renders {run_dir / 'renders' / 'test'}"]
-    if (run_dir / "turntable.gif").is_file():
-        outputs.append(f"turntable {run_dir / 'turntable.gif'}")
+    turntable = [run_dir / name for name in ("turntable.gif", "turntable.mp4") if (run_dir / name).is_file()]
+    if turntable:  # the GIF and its MP4 (the same frames), as far as the test pass wrote them
+        outputs.append("turntable " + " and ".join(str(path) for path in turntable))
+    from nerf_lab.training.loggers import viewer_lines
+
     return [
         f"test: PSNR {number(test.get('psnr'), 2, ' dB')}, SSIM {number(test.get('ssim'), 3)}, "
         f"LPIPS (alex) {number(lpips, 3)}",
         f"cost: {number(cost.get('train_wall_s'), 0, ' s')} training, {number(cost.get('steps'), 0)} steps, "
         f"{number(cost.get('rays_per_s'), 0)} rays/s, peak RSS {number(cost.get('peak_rss_mb'), 0, ' MB')}",
         "outputs: " + ", ".join(outputs),
+        *viewer_lines(run_dir),
     ]

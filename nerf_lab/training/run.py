@@ -251,6 +251,9 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
                         attempts=restarts, seed=cfg.seed)
     if trainer.is_global_zero:
         write_json(Path(cfg.paths.output_dir) / "metrics.json", metrics)
+        from nerf_lab.training.loggers import log_final
+
+        log_final(trainer.loggers, cfg, metrics)  # TensorBoard's hparams, MLflow's params and artifacts
         for line in summary_lines(metrics, cfg.paths.output_dir):
             log.info(line)
     return metrics, {"datamodule": datamodule, "system": system, "trainer": trainer}
@@ -354,12 +357,18 @@ def build_callbacks(cfg: DictConfig, restarts_done: int, rungs_used: int) -> lis
     restart would change (the next rung of its ladder that changes ``cfg``, worked out on a copy)."""
     import copy
 
+    from nerf_lab.training.config_checks import SWITCHED_CALLBACKS
     from nerf_lab.training.remedies import apply_next, check_ladder
 
     built = []
-    for node in (cfg.get("callbacks") or {}).values():
-        if node is None:
+    for name, node in (cfg.get("callbacks") or {}).items():
+        if node is None or node is False or (isinstance(node, DictConfig) and node.get("enabled") is False):
             continue
+        if node is True:  # a switch (callbacks.viewer=true; check_config refused any other): the class's defaults
+            built.append(hydra.utils.get_class(SWITCHED_CALLBACKS[name])())
+            continue
+        if isinstance(node, DictConfig) and "enabled" in node:
+            node = OmegaConf.masked_copy(node, [k for k in node if k != "enabled"])
         if str(node.get("_target_", "")).endswith(".CollapseGuard"):
             ladder = check_ladder(node.get("remedies", CollapseGuard.DEFAULT_REMEDIES))
             pending = apply_next(copy.deepcopy(cfg), ladder, rungs_used)

@@ -20,7 +20,7 @@ from nerf_lab.errors import UserInputError
 from nerf_lab.training.lightning_private import attached_trainer
 from nerf_lab.engine.model import NeRFModel
 from nerf_lab.seeding import OCCUPANCY_CELLS, REGULARIZED_VERTICES, STEP_JITTER, derived_seed, run_seed
-from nerf_lab.visualize import save_png, save_test_renders, save_turntable
+from nerf_lab.visualize import check_video, save_png, save_test_renders, save_turntable
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +65,8 @@ class NeRFSystem(pl.LightningModule):
         turntable_frames: int = 40,
         scheduler_interval: str = "step",
         max_skipped_in_row: int = 25,
+        video_fps: float = 24,
+        video_quality: float = 8,
     ) -> None:
         super().__init__()
         self.automatic_optimization = False
@@ -78,6 +80,9 @@ class NeRFSystem(pl.LightningModule):
         self.compile_fields = bool(compile_fields)
         self.output_dir = Path(output_dir) if output_dir else None
         self.turntable_frames = turntable_frames
+        # the turntable's MP4 (turntable.mp4, beside the GIF): frames per second, and imageio's quality 0-10
+        self.video_fps, self.video_quality = check_video(video_fps, video_quality, "system.video_fps",
+                                                         "system.video_quality")
         self.test_records: list[dict] = []
         self.render_seconds: list[float] = []
         self.recent_train_mse: list[float] = []  # fine-pass MSE against the ground truth, the last 50 steps
@@ -343,10 +348,16 @@ class NeRFSystem(pl.LightningModule):
         out = self.model.render_views(batch["origins"], batch["directions"])
         pred, target = next(iter(self.model.evaluation_spaces(out["rgb"], batch).values()))
         self.log("val/psnr", metrics.psnr(pred, target), prog_bar=True, batch_size=1)
-        if batch_idx == 0 and self.output_dir is not None and not self.trainer.sanity_checking \
+        if batch_idx == 0 and not self.trainer.sanity_checking \
                 and self.trainer.is_global_zero:  # under DDP every rank renders the same: one writes it
-            save_png(self.output_dir / "renders" / "val" / f"step{self.global_step:06d}.png",
-                     torch.cat([pred, target], dim=1))
+            from nerf_lab.training.loggers import log_validation_images
+            from nerf_lab.visualize import depth_to_rgb
+
+            shown = torch.cat([pred, target], dim=1)
+            if self.output_dir is not None:
+                save_png(self.output_dir / "renders" / "val" / f"step{self.global_step:06d}.png", shown)
+            log_validation_images(self.trainer, {"val/render_gt": shown, "val/depth": depth_to_rgb(
+                out["depth"], out["opacity"], self.depth_display_range([out]))}, self.global_step)
 
     def on_test_epoch_start(self) -> None:
         self.test_records, self.render_seconds, self._test_renders = [], [], []
@@ -393,7 +404,7 @@ class NeRFSystem(pl.LightningModule):
         datamodule = getattr(self.trainer, "datamodule", None)
         if self.turntable_frames and datamodule is not None and hasattr(datamodule, "turntable_poses") \
                 and self.trainer.is_global_zero:
-            self.write_turntable(datamodule, self.output_dir / "turntable.gif", depth_range)
+            self.write_turntable(datamodule, self.output_dir / "turntable.gif", depth_range)  # and turntable.mp4
 
     def depth_display_range(self, renders: list[Mapping[str, Tensor]]) -> tuple[float, float]:
         """The depth range the colour map spans: min/max of rendered depth where opacity > 0.5 (else near/far)."""
@@ -414,7 +425,8 @@ class NeRFSystem(pl.LightningModule):
         return (lo, hi if hi > lo else lo + 1e-3)
 
     def write_turntable(self, datamodule, path: Path, depth_range: tuple[float, float]) -> None:
-        """The turntable GIF of ``turntable_frames`` poses (the data module's), at the test views' camera."""
+        """The turntable GIF at ``path`` of ``turntable_frames`` poses (the data module's), at the test views'
+        camera, and its MP4 beside it (``path`` with suffix ``.mp4``, at ``video_fps`` and ``video_quality``)."""
         from nerf_lab.engine.cameras import rays_from_pose
 
         views = datamodule.splits["test"]
@@ -424,7 +436,8 @@ class NeRFSystem(pl.LightningModule):
             with self.trainer.precision_plugin.forward_context():  # epoch-end hooks run outside it
                 return self.model.render_views(origins.to(self.device), directions.to(self.device))
 
-        save_turntable(path, render_pose, datamodule.turntable_poses(self.turntable_frames), depth_range)
+        save_turntable(path, render_pose, datamodule.turntable_poses(self.turntable_frames), depth_range,
+                       video=(self.video_fps, self.video_quality))
 
     def parameter_count(self) -> int:
         return sum(p.numel() for p in self.parameters())
