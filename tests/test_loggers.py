@@ -188,10 +188,11 @@ def test_loggers_whose_packages_are_installed_need_nothing(tmp_path):
 
 
 @pytest.mark.parametrize("name, modules", [("tensorboard", ["tensorboard", "tensorboardX"]), ("mlflow", ["mlflow"])])
-def test_a_logger_whose_package_is_missing_is_one_line(name, modules, tmp_path, capsys, monkeypatch):
+def test_a_logger_whose_package_is_missing_is_one_line(name, modules, tmp_path, capsys, monkeypatch, scene_cache):
     for module in modules:  # as if it were not installed: its import fails, find_spec finds nothing
         monkeypatch.setitem(sys.modules, module, None)
-    status, err = run_command_line(["train.py", f"logger=[csv,{name}]", f"hydra.run.dir={tmp_path}/out"], capsys)
+    status, err = run_command_line(["train.py", *TINY, "trainer.max_steps=1", f"logger=[csv,{name}]",
+                                    f"paths.cache_dir={scene_cache}", f"hydra.run.dir={tmp_path}/out"], capsys)
     assert status == 2, err[-3000:]
     assert "Traceback" not in err, err[-3000:]
     assert err.splitlines()[-1] == f"error: logger={name} needs the {name} package: pip install -e '.[{name}]'"

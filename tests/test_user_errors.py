@@ -149,6 +149,11 @@ CASES = [
     Case("render: --quality 11", ["-m", "nerf_lab.tools.render", "{tmp}/run", "{tmp}/poses.json", "--video", "--quality",
                                   "11"], "--quality must be a number from 0 to 10 (video quality, 10 best), got 11.0",
          {"poses.json": POSES}),
+    # the viewer
+    Case("view: a preview too small", ["-m", "nerf_lab.tools.view", "{tmp}/run", "--preview-size", "4"],
+         "the viewer's preview size must be a whole number of pixels >= 8, got 4"),
+    Case("view: an address not of this machine", ["-m", "nerf_lab.tools.view", "{tmp}/run", "--host", "203.0.113.9"],
+         "the viewer cannot listen on 203.0.113.9: Cannot assign requested address"),
     Case("precrop_frac", ["train.py", "data.precrop_frac=0"],
          "need data.precrop_steps >= 0 (or auto), 0 < data.precrop_frac <= 1 and data.precrop_seconds > 0 or null, "
          "got 500, 0, None"),
@@ -315,6 +320,9 @@ PRE_CHECKED = {
     "nerf_lab/engine/voxels.py checked_levels #1": ["model=voxels", "model.field.levels=[[4,4,1]]"],
     "nerf_lab/engine/fields.py VoxelGridField.__init__ #1": ["model=voxels", "model.field.sh_degree=4"],
     "nerf_lab/engine/fields.py VoxelGridField.__init__ #2": ["model=voxels", "model.field.tv_vertices=0"],
+    "nerf_lab/training/viewer.py check_view_options #2": ["callbacks.viewer.enabled=true",
+                                                           "callbacks.viewer.settle_seconds=-1"],
+    "nerf_lab/training/viewer.py LiveViewer.__init__ #1": ["callbacks.viewer.enabled=true", "callbacks.viewer.max_share=0"],
 }
 
 

@@ -208,6 +208,15 @@ def test_a_missing_viser_is_one_line_naming_the_extra(tmp_path, monkeypatch):
         viewer.require_viser()
 
 
+def test_the_command_without_viser_is_one_line_naming_the_extra(tmp_path, monkeypatch, capsys):
+    from conftest import run_command_line
+
+    monkeypatch.setitem(sys.modules, "viser", None)
+    status, err = run_command_line(["-m", "nerf_lab.tools.view", str(tmp_path / "run")], capsys)
+    assert status == 2 and "Traceback" not in err
+    assert err.splitlines()[-1] == "error: the live viewer needs the viser package: pip install -e '.[viewer]'"
+
+
 # ---------------------------------------------------------------------------- a run's viewer
 def test_a_training_run_serves_its_viewer_and_closes_it(tmp_path, scene_cache, caplog):
     caplog.set_level("INFO", logger="nerf_lab.training.viewer")

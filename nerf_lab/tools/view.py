@@ -18,7 +18,7 @@ from pathlib import Path
 from nerf_lab.tools.user_errors import exit_on_user_error
 from nerf_lab.training.allocator import apply_run_setting
 from nerf_lab.training.saved_runs import load_system, precision_context
-from nerf_lab.training.viewer import LiveView, require_viser
+from nerf_lab.training.viewer import LiveView, check_listen, check_view_options, require_viser
 
 
 def open_view(run: str | Path, checkpoint: str | Path | None = None, host: str = "127.0.0.1", port: int = 8080,
@@ -67,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     if not 0 <= args.port <= 65535:
         parser.error(f"--port must be in 0..65535, got {args.port}")
     with exit_on_user_error():
+        check_view_options(args.preview_size, args.refined_size, 0.0)  # before the run loads
+        check_listen(args.host)
         view = open_view(args.run, args.checkpoint, args.host, args.port, args.preview_size, args.refined_size,
                          args.precision)
     print(f"viewer of {args.run} at {view.address}  (Ctrl-C to stop)", flush=True)

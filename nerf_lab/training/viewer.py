@@ -48,6 +48,28 @@ def require_viser():
     return viser
 
 
+def check_view_options(preview_size: int, refined_size: int, settle_seconds: float) -> None:
+    """The frame sizes (whole numbers of pixels >= 8) and the settle time (>= 0 s), or a one-line error."""
+    for name, value in (("preview size", preview_size), ("refined size", refined_size)):
+        if not float(value).is_integer() or value < 8:
+            raise UserInputError(f"the viewer's {name} must be a whole number of pixels >= 8, got {value}")
+    if not settle_seconds >= 0:
+        raise UserInputError(f"the viewer's settle time must be >= 0 seconds, got {settle_seconds}")
+
+
+def check_listen(host: str) -> None:
+    """That this machine can listen on ``host``, or a one-line error (viser itself would try port after port
+    for ever on an address that is not this machine's)."""
+    import socket
+
+    try:
+        family = socket.getaddrinfo(host, None)[0][0]
+        with socket.socket(family, socket.SOCK_STREAM) as probe:
+            probe.bind((host, 0))
+    except OSError as err:
+        raise UserInputError(f"the viewer cannot listen on {host}: {err.strerror or err}") from None
+
+
 def pose_from_viewer(wxyz, position) -> Tensor:
     """A viser camera (``wxyz`` (4,) its camera-to-world rotation, OpenCV axes; ``position`` (3,)) as the engine's
     camera-to-world matrix (4, 4) float64 (OpenGL axes)."""
@@ -151,12 +173,9 @@ class LiveView:
                  height: int, width: int, host: str = "127.0.0.1", port: int = 8080, preview_size: int = 96,
                  refined_size: int = 320, settle_seconds: float = 0.3, depth_range: tuple[float, float] | None = None,
                  fallback_range: tuple[float, float] = (0.0, 1.0), title: str = "nerf_lab") -> None:
-        for name, value in (("preview_size", preview_size), ("refined_size", refined_size)):
-            if int(value) < 8:
-                raise UserInputError(f"the viewer's {name} must be >= 8 pixels, got {value}")
-        if settle_seconds < 0:
-            raise UserInputError(f"the viewer's settle_seconds must be >= 0, got {settle_seconds}")
+        check_view_options(preview_size, refined_size, settle_seconds)
         viser = require_viser()
+        check_listen(host)
         self._render = render
         self.poses = poses.to(torch.float64)
         self.intrinsics = intrinsics.to(torch.float64).expand(len(poses), 4) if intrinsics.dim() == 1 \
@@ -175,10 +194,7 @@ class LiveView:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        try:
-            self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)
-        except OSError as err:
-            raise UserInputError(f"the viewer cannot listen on {host}:{port}: {err.strerror or err}") from None
+        self.server = viser.ViserServer(host=host, port=port, label=title, verbose=False)  # a taken port: the next
         self._draw_scene()
         self.server.on_client_connect(self._connect)
         self.server.on_client_disconnect(self._disconnect)
