@@ -67,3 +67,49 @@ def test_a_run_prints_its_start_line_and_summary_and_no_library_noise(tmp_path, 
     # Lightning's own lines are printed once (through Hydra's logging, on stdout), not again on stderr
     assert log.count("`Trainer.fit` stopped: `max_steps=3` reached.") == 1
     assert "Trainer.fit" not in err and "GPU available" not in err
+
+
+def test_the_summary_names_the_tensorboard_and_mlflow_commands_of_a_run_that_has_them(tmp_path):
+    assert len(summary_lines(made_up_ok_record(), tmp_path)) == 3  # a CSV-only run: nothing more
+    (tmp_path / "logs" / "tensorboard").mkdir(parents=True)
+    (tmp_path / "mlflow.db").write_bytes(b"")
+    assert summary_lines(made_up_ok_record(), tmp_path)[3:] == [
+        f"tensorboard: tensorboard --logdir {tmp_path / 'logs' / 'tensorboard'}",
+        f"mlflow: mlflow ui --backend-store-uri sqlite:///{tmp_path / 'mlflow.db'}"]
+
+
+def test_mlflows_store_set_up_lines_are_dropped_and_its_other_lines_kept():
+    quiet_libraries()
+    for name, message, dropped in (
+            ("mlflow.store.db.utils", "Creating initial MLflow database tables...", True),
+            ("mlflow.store.db.utils", "Updating database tables", True),
+            ("mlflow.store.db.utils", "Create SQLAlchemy engine with pool options {}", False),
+            ("lightning.pytorch.loggers.mlflow", "Experiment with name train not found. Creating it.", True),
+            ("lightning.pytorch.loggers.mlflow", "Discarding metric with string value a=b.", False),
+            ("nerf_lab.training.run", "Updating database tables", False)):  # the same words elsewhere: kept
+        record = logging.LogRecord(name, logging.INFO, "x.py", 1, message, None, None)
+        assert bool(logging.getLogger(name).filter(record)) is not dropped, (name, message)
+
+
+def test_a_run_with_tensorboard_and_mlflow_prints_no_library_noise(tmp_path, scene_cache, capsys):
+    import sys
+
+    import pytest
+
+    pytest.importorskip("tensorboard")
+    pytest.importorskip("mlflow")
+    import mlflow  # noqa: F401 - its own console handler (stderr, not Hydra's log), pointed at this test's stderr
+
+    for handler in logging.getLogger("mlflow").handlers:
+        if type(handler) is logging.StreamHandler:
+            handler.stream = sys.stderr
+    out = tmp_path / "run"
+    status, err = run_command_line(["train.py", *TINY, "trainer.max_steps=3", "system.model.lpips_nets=[]",
+                                    "logger=[csv,tensorboard,mlflow]", f"paths.cache_dir={scene_cache}",
+                                    f"hydra.run.dir={out}"], capsys)
+    assert status == 0, err
+    log = (out / "train.log").read_text()
+    assert "tensorboard: tensorboard --logdir" in log and "mlflow: mlflow ui --backend-store-uri" in log
+    for noise in ("MLflow database tables", "Updating database tables", "Experiment with name", "TensorFlow installation",
+                  "filesystem tracking backend", "FutureWarning", "💡 Tip"):
+        assert noise not in log + err, noise

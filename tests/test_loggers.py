@@ -110,7 +110,8 @@ def test_tensorboard_hparams_hold_the_run_choices_and_final_metrics(logged_run):
     assert "paths" not in values and "logger" not in values and len(values) < 40  # a short list, not the config
     experiment = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
     tags = {info.name.tag for info in experiment.metric_infos}
-    assert {"test/psnr", "test/ssim", "test/lpips_alex", "cost/train_wall_s", "cost/rays_per_s", "cost/peak_rss_mb"} <= tags
+    assert {"test/psnr", "test/ssim", "test/lpips_alex", "cost/train_wall_s", "cost/rays_per_s",
+            "cost/peak_rss_mb"} <= tags
     test, cost = record(logged_run)["quality"]["test"], record(logged_run)["cost"]
     assert test["lpips_alex"] is not None
     for tag, expected in (("test/psnr", test["psnr"]), ("test/ssim", test["ssim"]),
@@ -169,7 +170,8 @@ def test_the_summary_names_the_tensorboard_and_mlflow_commands(logged_run):
 def test_several_loggers_compose_from_the_command_line(tmp_path):
     cfg = compose_train(["logger=[csv,tensorboard]"], tmp_path / "run")
     assert list(cfg.logger) == ["csv", "tensorboard"]
-    assert cfg.logger.csv._target_.endswith(".CSVLogger") and cfg.logger.tensorboard._target_.endswith(".TensorBoardLogger")
+    assert cfg.logger.csv._target_.endswith(".CSVLogger")
+    assert cfg.logger.tensorboard._target_.endswith(".TensorBoardLogger")
     assert cfg.logger.tensorboard.save_dir == f"{tmp_path / 'run'}/logs"
     assert list(compose_train([], tmp_path / "run").logger) == ["csv"]  # the default stays the CSV alone
     assert compose_train(["~logger"], tmp_path / "run").get("logger") is None
@@ -197,3 +199,23 @@ def test_a_logger_whose_package_is_missing_is_one_line(name, modules, tmp_path, 
     assert "Traceback" not in err, err[-3000:]
     assert err.splitlines()[-1] == f"error: logger={name} needs the {name} package: pip install -e '.[{name}]'"
     assert not (tmp_path / "out" / "checkpoints").exists() and not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_a_sweeps_runs_share_one_mlflow_store_in_the_sweep_dir(tmp_path, scene_cache):
+    """In a multirun the MLflow store is the sweep dir's, so that MLflow's UI lists (and compares) its runs."""
+    pytest.importorskip("mlflow")
+    from mlflow.tracking import MlflowClient
+
+    sweep = tmp_path / "sweep"
+    status, err = run_command_line(["train.py", "-m", *TINY, "trainer.max_steps=2", "system.turntable_frames=0",
+                                    "system.model.lpips_nets=[]", "logger=mlflow", "seed=0,1",
+                                    f"paths.cache_dir={scene_cache}", f"hydra.sweep.dir={sweep}"], _NoCapture())
+    assert status == 0, err
+    assert not (sweep / "0" / "mlflow.db").exists()
+    client = MlflowClient(tracking_uri=f"sqlite:///{sweep / 'mlflow.db'}")
+    runs = [r for e in client.search_experiments() for r in client.search_runs([e.experiment_id])]
+    by_seed = {r.data.params["seed"]: r for r in runs}
+    assert sorted(by_seed) == ["0", "1"]
+    for seed, run in by_seed.items():
+        record = json.loads((sweep / seed / "metrics.json").read_text())
+        assert run.data.metrics["test/psnr"] == pytest.approx(record["quality"]["test"]["psnr"], abs=1e-6)

@@ -63,7 +63,7 @@ def missing_packages(loggers: Mapping[str, Any] | None) -> list[tuple[str, str, 
     for name, node in (loggers or {}).items():
         target = str((node or {}).get("_target_") or "") if hasattr(node, "get") else ""
         known = LOGGER_PACKAGES.get(target.rsplit(".", 1)[-1])
-        if False and not any(_importable(module) for module in known[0]):
+        if known is not None and not any(_importable(module) for module in known[0]):
             missing.append((str(name), known[1], known[2]))
     return missing
 
@@ -106,7 +106,7 @@ def log_validation_images(trainer, images: Mapping[str, Tensor], step: int) -> N
     ``<tag>/step<N>.png`` where MLflow is older); the CSV logger has none. The pixels are those of the PNGs
     the run saves (:func:`nerf_lab.visualize.to_uint8`)."""
     tensorboards, mlflows = _kinds(trainer.loggers)
-    if True:
+    if not tensorboards and not mlflows:
         return
     from nerf_lab.visualize import to_uint8
 
@@ -194,8 +194,10 @@ def flat_params(config: Mapping[str, Any], prefix: str = "") -> dict[str, str]:
         name = f"{prefix}{key}"
         if isinstance(value, Mapping) and value:
             flat.update(flat_params(value, f"{name}."))
+        elif isinstance(value, str):
+            flat[name] = value
         else:
-            flat[name] = "null" if value is None else value if isinstance(value, str) else json.dumps(value, default=str)
+            flat[name] = "null" if value is None else json.dumps(value, default=str)
     return flat
 
 
@@ -222,7 +224,7 @@ def log_final(loggers: Iterable[Any], cfg, metrics: Mapping[str, Any]) -> None:
     run_dir = Path(str(cfg.paths.output_dir))
     for logger in tensorboards:
         try:
-            pass
+            logger.log_hyperparams(run_hparams(config, choices, overrides), metrics=numbers, step=step)
             logger.finalize("success")
         except Exception as err:  # noqa: BLE001 - the run is done and recorded
             log.warning("could not log the final results to TensorBoard (%s): %s", logger.log_dir, err)
@@ -270,6 +272,9 @@ def viewer_lines(run_dir: str | Path) -> list[str]:
     lines = []
     if (run_dir / TENSORBOARD_DIR).is_dir():
         lines.append(f"tensorboard: tensorboard --logdir {run_dir / TENSORBOARD_DIR}")
-    if (run_dir / MLFLOW_DB).is_file():
-        lines.append(f"mlflow: mlflow ui --backend-store-uri sqlite:///{run_dir / MLFLOW_DB}")
+    from nerf_lab.training.resolvers import sweep_or_run_dir
+
+    store = Path(sweep_or_run_dir(str(run_dir))) / MLFLOW_DB  # a multirun's runs share the sweep dir's
+    if store.is_file():
+        lines.append(f"mlflow: mlflow ui --backend-store-uri sqlite:///{store}")
     return lines

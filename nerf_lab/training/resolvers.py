@@ -43,8 +43,21 @@ def seconds_label(max_time: str) -> str:
     return f"{round(max_time_seconds(str(max_time)))}s"
 
 
+def sweep_or_run_dir(run_dir: str) -> str:
+    """The dir a store shared by a sweep's runs lives in: the sweep's dir in a Hydra multirun, else ``run_dir``
+    (a single run, or a config composed outside Hydra's app)."""
+    from hydra.core.hydra_config import HydraConfig
+
+    if HydraConfig.initialized():
+        hc = HydraConfig.get()
+        if str(hc.mode).endswith("MULTIRUN"):
+            return str(hc.sweep.dir)
+    return run_dir
+
+
 def register_resolvers() -> None:
     OmegaConf.register_new_resolver("nerf_lab.train_wall_s", train_wall_s, replace=True)
     OmegaConf.register_new_resolver("nerf_lab.train_wall_time", train_wall_time, replace=True)
     OmegaConf.register_new_resolver("nerf_lab.seed_list", seed_list, replace=True)
     OmegaConf.register_new_resolver("nerf_lab.seconds_label", seconds_label, replace=True)
+    OmegaConf.register_new_resolver("nerf_lab.sweep_or_run_dir", sweep_or_run_dir, replace=True)
