@@ -258,6 +258,36 @@ def test_the_command_says_in_one_line_when_the_run_is_not_there(tmp_path):
     assert "nowhere" in done.stderr.strip().splitlines()[-1]
 
 
+@pytest.mark.parametrize("capture", ["object", "forward_llff"])
+def test_a_frame_from_a_training_camera_is_the_engines_render_of_that_view(capture, tmp_path, scene_cache,
+                                                                           simulated_captures):
+    """The viewer's whole chain (viser camera -> pose -> rays -> picture) gives, at a training camera and its
+    size, the picture the engine renders there: for the object scene and for a forward-facing capture trained
+    in NDC."""
+    from nerf_lab.tools.view import open_view
+    from nerf_lab.visualize import to_uint8
+
+    data = [] if capture == "object" else ["data=llff", f"data.root={simulated_captures[capture]}", "data.resolution=16"]
+    run = tmp_path / "run"
+    run_with_recipe([*TINY, *data, "system.turntable_frames=0", "trainer.max_steps=3", "system.model.lpips_nets=[]",
+                     "callbacks.collapse_guard=null"], run, scene_cache)
+    from nerf_lab.training.saved_runs import load_system
+
+    assert (load_system(run)[0].model.sampling.ndc is not None) == (capture != "object")  # the capture is in NDC
+    view = open_view(run, port=0, precision="32")
+    try:
+        pose, k = view.poses[1], view.intrinsics[1]
+        assert torch.allclose(k[2:], torch.tensor([view.width / 2, view.height / 2], dtype=k.dtype))  # centred
+        image, _ = view.render_frame(*viewer_from_pose(pose), vertical_fov(k, view.height), view.width / view.height,
+                                     max(view.width, view.height))
+        with torch.no_grad():
+            expected = to_uint8(view._render(*rays_from_pose(pose, view.height, view.width, k))["rgb"].float())
+    finally:
+        view.close()
+    assert image.shape == expected.shape
+    assert np.abs(image.astype(int) - expected.astype(int)).max() <= 1
+
+
 # ---------------------------------------------------------------------------- in a real browser
 @pytest.mark.skipif(CHROMIUM is None, reason="Chromium is not installed (Debian: apt-get install chromium; .ci/run does)")
 def test_the_page_in_a_headless_browser_shows_the_scene_and_follows_the_mouse(trained_run, tmp_path):
