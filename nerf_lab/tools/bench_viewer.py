@@ -6,7 +6,8 @@
 training cameras' centre, rendered as the viewer renders them (the run's precision, its occupancy grid), plus
 the JPEG encoding that sends a frame.
 
-``training``: train rays/s of one config with ``callbacks.viewer`` off and on, alternately ``--repeats`` times
+``training``: train rays/s over the fit's wall time (which counts the viewer's frames; ``cost.rays_per_s``, over
+the steps' own time, does not) of one config with ``callbacks.viewer`` off and on, alternately ``--repeats`` times
 each in this process, with a simulated page on the viewer that moves its camera after every step (so a frame is
 always owed; its frames are encoded and broadcast as to a page). Prints each run's rays/s, the medians and their
 ratio. Both print the machine.
@@ -120,7 +121,8 @@ def training_cost(overrides: list[str], repeats: int) -> dict:
                     metrics, objects = run_module.train(cfg)
                 finally:
                     run_module.build_callbacks = original
-                rays[mode].append(metrics["cost"]["rays_per_s"])
+                cost = metrics["cost"]  # over the fit's wall time: the viewer's frames count (its steps' rays/s do not)
+                rays[mode].append(cost["rays_trained"] / cost["train_wall_s"])
                 if mode == "on":
                     viewer = next(c for c in objects["trainer"].callbacks if c.__class__.__name__ == "LiveViewer")
                     frames.append({"render_s": round(viewer.render_seconds, 2),
@@ -128,13 +130,16 @@ def training_cost(overrides: list[str], repeats: int) -> dict:
                                    "frames": {level: len(s) for level, s in viewer.frame_seconds.items()},
                                    "median_ms": {level: round(1000 * statistics.median(s)) if s else None
                                                  for level, s in viewer.frame_seconds.items()}})
-                print(f"  viewer {mode}: {rays[mode][-1]:,.0f} rays/s", flush=True)
+                print(f"  viewer {mode}: {rays[mode][-1]:,.0f} rays/s over the fit's wall time", flush=True)
     off, on = statistics.median(rays["off"]), statistics.median(rays["on"])
     return {"rays_per_s": rays, "median_off": off, "median_on": on, "ratio_on_off": on / off, "viewer": frames}
 
 
 def main(argv: list[str] | None = None) -> int:
+    from nerf_lab.training.console import quiet_libraries
     from nerf_lab.training.machine import machine_info
+
+    quiet_libraries()
 
     parser = argparse.ArgumentParser(prog="python -m nerf_lab.tools.bench_viewer", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="what", required=True)

@@ -92,7 +92,7 @@ def summary_lines(metrics: dict[str, Any], run_dir: str | Path) -> list[str]:
     turntable = [run_dir / name for name in ("turntable.gif", "turntable.mp4") if (run_dir / name).is_file()]
     if turntable:  # the GIF and its MP4 (the same frames), as far as the test pass wrote them
         outputs.append("turntable " + " and ".join(str(path) for path in turntable))
-    from nerf_lab.training.loggers import viewer_lines
+    from nerf_lab.training.loggers import logger_commands
 
     return [
         f"test: PSNR {number(test.get('psnr'), 2, ' dB')}, SSIM {number(test.get('ssim'), 3)}, "
@@ -100,5 +100,5 @@ def summary_lines(metrics: dict[str, Any], run_dir: str | Path) -> list[str]:
         f"cost: {number(cost.get('train_wall_s'), 0, ' s')} training, {number(cost.get('steps'), 0)} steps, "
         f"{number(cost.get('rays_per_s'), 0)} rays/s, peak RSS {number(cost.get('peak_rss_mb'), 0, ' MB')}",
         "outputs: " + ", ".join(outputs),
-        *viewer_lines(run_dir),
+        *logger_commands(run_dir),
     ]

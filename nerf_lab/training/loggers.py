@@ -11,7 +11,8 @@
 
 Where they write: TensorBoard in ``<run dir>/logs/tensorboard/`` (beside the CSV's ``logs/metrics.csv``, so a
 collapse restart moves a collapsed attempt's curves to ``attempts/<k>/`` with the CSV's), MLflow in an SQLite
-store ``<run dir>/mlflow.db`` with its artifacts in ``<run dir>/mlartifacts/``: MLflow 3 refuses its
+store ``mlflow.db`` with its artifacts in ``mlartifacts/``, in the run dir, or in a multirun in the sweep dir,
+shared by its runs so that MLflow's UI compares them: MLflow 3 refuses its
 filesystem store (``file:./mlruns``) unless ``MLFLOW_ALLOW_FILE_STORE=true`` and recommends a database, and
 SQLite needs no server. A logger whose package is missing is one line before anything trains
 (:func:`missing_packages`, checked by :func:`nerf_lab.training.config_checks.check_loggers`).
@@ -171,18 +172,18 @@ def run_hparams(config: Mapping[str, Any], choices: Mapping[str, Any] | None = N
     :data:`HPARAM_KEYS`, and the value of every key the command line set (a sweep's ``loss.delta=0.5,1``), each
     from the resolved ``config``."""
     params: dict[str, str | int | float | bool] = {}
-    for group, choice in (choices or {}).items():
-        if not group.startswith("hydra") and group not in NOT_HPARAM_GROUPS:
+    for group, choice in (choices or {}).items():  # an optional group left unset (debug, experiment) says nothing
+        if not group.startswith("hydra") and group not in NOT_HPARAM_GROUPS and choice is not None:
             params[group] = _scalar(choice)
-    keys = list(HPARAM_KEYS)
+    set_keys = []
     for override in overrides:
         key = override.split("=", 1)[0].lstrip("+~")
-        if "=" in override and key not in params and key not in keys \
+        if "=" in override and key not in params and key not in HPARAM_KEYS and key not in set_keys \
                 and not key.startswith(("hydra.", "paths.", "logger", "callbacks.")) and key not in (choices or {}):
-            keys.append(key)
-    for key in keys:
+            set_keys.append(key)
+    for key in (*HPARAM_KEYS, *set_keys):
         value = _select(config, key, default=KeyError)
-        if value is not KeyError:
+        if value is not KeyError and (value is not None or key in set_keys):  # a null default: not a setting
             params[key] = _scalar(value)
     return params
 
@@ -265,7 +266,7 @@ def _mlflow_final(logger, config: Mapping[str, Any], choices: Mapping[str, Any],
             client.log_artifacts(run_id, str(run_dir / folder), artifact_path=artifact_path)
 
 
-def viewer_lines(run_dir: str | Path) -> list[str]:
+def logger_commands(run_dir: str | Path) -> list[str]:
     """The commands that open a run's TensorBoard logs and MLflow store, where the run has them (the console
     summary's last lines)."""
     run_dir = Path(run_dir)

@@ -217,7 +217,7 @@ class LiveView:
         self.server.scene.set_up_direction(tuple(float(v) for v in up))
         centres = self.poses[:, :3, 3]
         spread = float((centres - centres.mean(0)).norm(dim=-1).max()) if len(centres) > 1 else 1.0
-        scale = 0.05 * max(spread, 1e-3)
+        scale = 0.03 * max(spread, 1e-3)
         self.frustums = []
         for k, (pose, k_intrinsics) in enumerate(zip(self.poses, self.intrinsics)):
             wxyz, position = viewer_from_pose(pose)
