@@ -49,7 +49,8 @@ def test_markdown_lists_every_row(tmp_path, monkeypatch):
     assert all(0 < r["fraction_of_bound"] for r in rows)
     assert all(r["matmul_gflops_in_step"] > 0 for r in rows)
     table = (tmp_path / "bench.md").read_text()
-    assert table == bench.markdown(report) and table.count("| tiny 2x16 |") == 4  # the main table, what is not GEMM
+    # the main table, where a step's time goes by phase, what is not GEMM
+    assert table == bench.markdown(report) and table.count("| tiny 2x16 |") == 6
     for row in rows:  # the other ops, largest first, no GEMM among them, shares that add up to at most the rest
         shares = [o["share"] for o in row["other_ops"]]
         assert shares == sorted(shares, reverse=True) and 0 < sum(shares) <= 1 - row["matmul_share"] + 1e-6
@@ -87,3 +88,24 @@ def test_a_bad_bench_argument_is_one_line_and_exit_status_2(args, message, capsy
     err = capsys.readouterr().err
     assert stop.value.code == 2 and "Traceback" not in err
     assert err.strip().splitlines()[-1].startswith(f"python -m nerf_lab.tools.bench: error: {message}"), err
+
+
+def test_a_hash_grid_step_splits_into_its_phases_and_the_engine_is_given_back():
+    """Every phase of a hash-grid step gets time: the encoding's forward and its backward (the scatter into the
+    table, linked to the gather that made it), the MLPs both ways, the sampling/packing, the compositing, the
+    optimiser; the shares sum to 1, and the engine's functions are themselves again afterwards."""
+    from nerf_lab.engine import hashgrid, volume_rendering
+    from nerf_lab.tools.bench_phases import PHASES, labelled_phases, phase_shares
+
+    originals = (hashgrid.HashEncoding.forward, volume_rendering.render_rays, volume_rendering.evaluate_field)
+    step, _ = bench._train_step_fn(tiny_case(field="hashgrid", n_fine=0, width=64, occupancy=True, n_coarse=16,
+                                             batch=256, micro_batch=256), "fp32")
+    step()
+    shares = phase_shares(step)
+    assert list(shares) == list(PHASES) and sum(shares.values()) == pytest.approx(1.0)
+    for phase in PHASES[:-1]:
+        assert shares[phase] > 0, (phase, shares)
+    assert shares["other"] < 0.5, shares  # the labels cover most of the step
+    assert (hashgrid.HashEncoding.forward, volume_rendering.render_rays, volume_rendering.evaluate_field) == originals
+    with labelled_phases():
+        assert hashgrid.HashEncoding.forward is not originals[0]

@@ -14,6 +14,9 @@ In one command it measures, each case in a fresh process (so each peak RSS is it
 * render throughput (rays/s, seconds per 100×100 image, and per 800×800 image — rendered for real with
   ``--full``, otherwise extrapolated from the 100×100 rate);
 * peak memory of training and of rendering apart (RSS on the CPU, allocated CUDA memory on a GPU);
+* field evaluations per second in training (``samples/s``), and on the CPU where a step's time goes by phase
+  (encoding forward and backward, MLPs forward and backward, sampling/packing, rendering, optimiser:
+  :mod:`nerf_lab.tools.bench_phases`);
 * on the CPU, the share of a step's time spent in GEMM kernels (``torch.profiler``) and the GFLOP/s those
   GEMMs reach inside the step: a gap to the bound is then time outside the matmuls, or matmuls at shapes
   (backward's transposes, thin heads) slower than the bound's.
@@ -153,7 +156,8 @@ def _autocast(device: str, precision: str):
 def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: str = "cpu", fused: bool = True):
     from nerf_lab.engine.losses import MSELoss
     from nerf_lab.training.optim import adam
-    from nerf_lab.engine.volume_rendering import RaySamplingConfig, render_rays
+    from nerf_lab.engine import volume_rendering
+    from nerf_lab.engine.volume_rendering import RaySamplingConfig
 
     torch.manual_seed(0)
     coarse, fine = _fields(case, device, fused)
@@ -173,8 +177,8 @@ def _train_step_fn(case: Case, precision: str, compiled: bool = False, device: s
         for start in range(0, n_rays, case.micro_batch):
             rows = slice(start, min(start + case.micro_batch, n_rays))
             with _autocast(device, precision):
-                out = render_rays(coarse, fine, origins[rows], dirs[rows], sampling, background, perturb=True,
-                                  occupancy=occupancy)
+                out = volume_rendering.render_rays(coarse, fine, origins[rows], dirs[rows], sampling, background,
+                                                   perturb=True, occupancy=occupancy)  # looked up: bench_phases labels it
                 loss = loss_fn(out["rgb"], target[rows]) + loss_fn(out["rgb_coarse"], target[rows])
             (loss * (rows.stop - rows.start) / n_rays).backward()
             counted["samples"] += int(out["samples"])
@@ -288,6 +292,11 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     profiled = None if device.startswith("cuda") else step_profile(step)
     result["matmul_share"] = profiled["matmul_share"] if profiled else None
     result["other_ops"] = profiled["other_ops"] if profiled else []
+    if not device.startswith("cuda"):
+        from nerf_lab.tools.bench_phases import phase_shares
+
+        result["phases"] = phase_shares(step)
+    result["train_samples_per_s"] = result["train_rays_per_s"] * samples_per_ray
     return result
 
 
@@ -389,6 +398,17 @@ def markdown(report: Report) -> str:
                      f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {share} | {in_step} | "
                      f"{r['train_peak_mb']:.0f} | "
                      f"{r['render_rays_per_s']:.0f} | {r['render_100_s']:.2f} | {big} | {r['render_peak_mb']:.0f} |")
+    phased = [r for r in report.rows if r.get("phases")]
+    if phased:
+        from nerf_lab.tools.bench_phases import PHASES
+
+        lines += ["", "Where a train step's time goes, by phase (share of one profiled step's CPU time; "
+                  "nerf_lab/tools/bench_phases.py), and the field evaluations per second", "",
+                  "| case | precision | samples/s | " + " | ".join(PHASES) + " |",
+                  "|---|---|---:|" + "---:|" * len(PHASES)]
+        for r in phased:
+            shares = " | ".join(f"{r['phases'][phase]:.0%}" for phase in PHASES)
+            lines.append(f"| {r['case']} | {r['precision']} | {r['train_samples_per_s']:,.0f} | {shares} |")
     profiled = [r for r in report.rows if r.get("other_ops")]
     if profiled:
         lines += ["", "What is not GEMM: the largest other ops of one profiled train step (self CPU time, share of "
