@@ -45,4 +45,4 @@ viewer:
   preview_size: 64      # longest side in pixels while the camera moves
   refined_size: 200     # ... once it has stood still settle_seconds
   settle_seconds: 0.5
-  max_share: 0.05
+  max_share: 0.03

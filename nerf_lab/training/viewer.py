@@ -368,7 +368,7 @@ class LiveViewer(pl.Callback):
     nothing but a check per step. Rank 0 alone serves under DDP."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = 8080, preview_size: int = 64, refined_size: int = 200,
-                 settle_seconds: float = 0.5, max_share: float = 0.05) -> None:
+                 settle_seconds: float = 0.5, max_share: float = 0.03) -> None:
         if not 0.0 < max_share <= 1.0:
             raise UserInputError(f"callbacks.viewer.max_share must be in (0, 1], got {max_share}")
         require_viser()
