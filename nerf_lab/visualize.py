@@ -37,6 +37,13 @@ def depth_to_rgb(depth: Tensor, opacity: Tensor, depth_range: tuple[float, float
     return torch.where((opacity.cpu() >= 0.5)[..., None], rgb, torch.ones_like(rgb))
 
 
+def beside_depth(out: dict[str, Tensor], depth_range: tuple[float, float]) -> Tensor:
+    """A render ({"rgb" (H, W, 3), "depth", "opacity" (H, W)}) as one video frame (H, 2W, 3): the colour beside its
+    colour-mapped depth (:func:`depth_to_rgb`), float32 on the CPU."""
+    rgb, depth, opacity = (out[k].float().cpu() for k in ("rgb", "depth", "opacity"))
+    return torch.cat([rgb, depth_to_rgb(depth, opacity, depth_range)], dim=1)
+
+
 def save_depth_png(path: str | Path, depth: Tensor, opacity: Tensor, depth_range: tuple[float, float]) -> None:
     save_png(path, depth_to_rgb(depth, opacity, depth_range))
 
@@ -109,26 +116,21 @@ def save_mp4(path: str | Path, frames: Sequence[Tensor], fps: float = 24.0, qual
 
 
 def save_turntable(path: str | Path, render_pose, poses: Sequence[Tensor], depth_range: tuple[float, float],
-                   video: tuple[float, float] | None = None) -> list[Path]:
+                   video: tuple[float, float] | None = None) -> None:
     """A GIF at ``path`` of ``render_pose(pose)`` (a dict with ``rgb`` (H, W, 3), ``depth`` and ``opacity``
     (H, W)) at each of ``poses`` ((4, 4) camera-to-world each), each frame (H, 2W, 3) the colour beside its
     colour-mapped depth; with ``video=(fps, quality)`` also an MP4 of the same frames beside it
-    (``path`` with suffix ``.mp4``, :func:`save_mp4`). Returns the files written (the GIF first)."""
+    (``path`` with suffix ``.mp4``, :func:`save_mp4`)."""
     from tqdm import tqdm
 
     if video is not None:
         video = check_video(*video)  # before rendering: a bad setting costs no frames
-    frames = []
-    for pose in tqdm(poses, desc="turntable", unit="frame", leave=False):
-        out = render_pose(pose)
-        frames.append(torch.cat([out["rgb"].cpu(), depth_to_rgb(out["depth"].cpu(), out["opacity"].cpu(), depth_range)], dim=1))
+    frames = [beside_depth(render_pose(pose), depth_range)
+              for pose in tqdm(poses, desc="turntable", unit="frame", leave=False)]
     path = Path(path)
     save_gif(path, frames)
-    written = [path]
     if video is not None:
         save_mp4(path.with_suffix(".mp4"), frames, *video)
-        written.append(path.with_suffix(".mp4"))
-    return written
 
 
 def save_figure(fig, path: str | Path) -> None:

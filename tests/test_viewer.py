@@ -302,7 +302,7 @@ def test_the_page_in_a_headless_browser_shows_the_scene_and_follows_the_mouse(tr
             browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport={"width": 640, "height": 480})  # narrower: the panel becomes a bottom sheet
             page.goto(view.address)
-            wait_for(lambda: view.times.seconds["refined"], 60, "no refined frame")
+            wait_for(lambda: view.frame_seconds["refined"], 60, "no refined frame")
             time.sleep(1.0)  # the page draws the frame
             first = tmp_path / "first.png"
             page.screenshot(path=str(first))

@@ -44,7 +44,7 @@ def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int
     """Render every frame of a Blender-format poses file, under ``precision`` (a run's ``trainer.precision``;
     None: float32); with ``video=(fps, quality)`` also ``<poses stem>.mp4``, each frame (H, 2W, 3) the colour
     beside its colour-mapped depth, in the file's order. Returns the rgb PNG paths written."""
-    from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_mp4, save_png
+    from nerf_lab.visualize import beside_depth, save_depth_png, save_mp4, save_png
 
     poses_json = Path(poses_json)
     meta = read_transforms(poses_json)
@@ -69,10 +69,7 @@ def render_poses(system, poses_json: str | Path, out_dir: str | Path, width: int
         written.append(out_dir / f"{stem}_rgb.png")
     mp4 = f"{poses_json.stem}.mp4" if video is not None else None
     if mp4 is not None:
-        frames = [torch.cat([out["rgb"].float().cpu(), depth_to_rgb(out["depth"].float().cpu(),
-                                                                    out["opacity"].float().cpu(), depth_range)], dim=1)
-                  for _, out in renders]
-        save_mp4(out_dir / mp4, frames, *video)
+        save_mp4(out_dir / mp4, [beside_depth(out, depth_range) for _, out in renders], *video)
     (out_dir / "depth.json").write_text(json.dumps({"depth_png_range": list(depth_range), "colormap": "turbo",
                                                     "precision": str(precision or "32"), "seconds_per_view": seconds,
                                                     "mp4": mp4, "fps": video[0] if video else None,
@@ -115,7 +112,7 @@ def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, 
     from tqdm import tqdm
 
     from nerf_lab.files import write_text_atomically
-    from nerf_lab.visualize import depth_to_rgb, save_depth_png, save_gif, save_mp4, save_png
+    from nerf_lab.visualize import beside_depth, save_depth_png, save_gif, save_mp4, save_png
 
     out_dir = Path(out_dir)
     renders, seconds, samples = [], [], []
@@ -133,7 +130,7 @@ def render_path(system, poses: Tensor, camera: Tensor, height: int, width: int, 
     for k, r in enumerate(renders):
         save_png(out_dir / f"frame_{k:03d}_rgb.png", r["rgb"])
         save_depth_png(out_dir / f"frame_{k:03d}_depth.png", r["depth"], r["opacity"], depth_range)
-        frames.append(torch.cat([r["rgb"], depth_to_rgb(r["depth"], r["opacity"], depth_range)], dim=1))
+        frames.append(beside_depth(r, depth_range))
     save_gif(out_dir / "path.gif", frames, fps=fps)
     if video_quality is not None:
         save_mp4(out_dir / "path.mp4", frames, fps, video_quality)

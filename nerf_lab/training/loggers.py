@@ -93,6 +93,11 @@ def _kinds(loggers: Iterable[Any]) -> tuple[list[Any], list[Any]]:
             [lg for lg in loggers if isinstance(lg, MLFlowLogger)])
 
 
+def takes_images(loggers: Iterable[Any]) -> bool:
+    """Whether any of ``loggers`` shows images (TensorBoard, MLflow; not the CSV logger)."""
+    return any(_kinds(loggers))
+
+
 def _mlflow_image_key_supported(client) -> bool:
     """MLflow >= 2.12 logs an image under a key and a step (its image charts); older ones by artifact file."""
     import inspect
@@ -107,8 +112,6 @@ def log_validation_images(trainer, images: Mapping[str, Tensor], step: int) -> N
     ``<tag>/step<N>.png`` where MLflow is older); the CSV logger has none. The pixels are those of the PNGs
     the run saves (:func:`nerf_lab.visualize.to_uint8`)."""
     tensorboards, mlflows = _kinds(trainer.loggers)
-    if not tensorboards and not mlflows:
-        return
     from nerf_lab.visualize import to_uint8
 
     pixels = {tag: to_uint8(image) for tag, image in images.items()}

@@ -350,14 +350,15 @@ class NeRFSystem(pl.LightningModule):
         self.log("val/psnr", metrics.psnr(pred, target), prog_bar=True, batch_size=1)
         if batch_idx == 0 and not self.trainer.sanity_checking \
                 and self.trainer.is_global_zero:  # under DDP every rank renders the same: one writes it
-            from nerf_lab.training.loggers import log_validation_images
+            from nerf_lab.training.loggers import log_validation_images, takes_images
             from nerf_lab.visualize import depth_to_rgb
 
             shown = torch.cat([pred, target], dim=1)
             if self.output_dir is not None:
                 save_png(self.output_dir / "renders" / "val" / f"step{self.global_step:06d}.png", shown)
-            log_validation_images(self.trainer, {"val/render_gt": shown, "val/depth": depth_to_rgb(
-                out["depth"], out["opacity"], self.depth_display_range([out]))}, self.global_step)
+            if takes_images(self.trainer.loggers):  # the CSV logger alone: no depth picture to make
+                log_validation_images(self.trainer, {"val/render_gt": shown, "val/depth": depth_to_rgb(
+                    out["depth"], out["opacity"], self.depth_display_range([out]))}, self.global_step)
 
     def on_test_epoch_start(self) -> None:
         self.test_records, self.render_seconds, self._test_renders = [], [], []

@@ -20,7 +20,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import lightning.pytorch as pl
 import numpy as np
@@ -143,17 +143,6 @@ class ClientState:
     refined_version: int = -1
 
 
-@dataclass
-class FrameTimes:
-    """Seconds each rendered frame took, by level (``preview``, ``refined``)."""
-
-    seconds: dict[str, list[float]] = field(default_factory=lambda: {"preview": [], "refined": []})
-
-    def median(self, level: str) -> float | None:
-        values = sorted(self.seconds[level])
-        return values[len(values) // 2] if values else None
-
-
 class LiveView:
     """A viser server showing a radiance field from each browser's camera.
 
@@ -186,7 +175,7 @@ class LiveView:
         self.fallback_range = fallback_range
         self.depth_range = depth_range
         self.output = "rgb"
-        self.times = FrameTimes()
+        self.frame_seconds: dict[str, list[float]] = {"preview": [], "refined": []}  # each frame's, by level
         self.frames_sent = 0
         self.last_image: np.ndarray | None = None  # the last frame sent
         self._clients: dict[int, ClientState] = {}
@@ -270,11 +259,6 @@ class LiveView:
         with self._lock:
             self._clients.pop(client.client_id, None)
 
-    @property
-    def client_count(self) -> int:
-        with self._lock:
-            return len(self._clients)
-
     # ------------------------------------------------------------------ rendering
     def due(self) -> list[tuple[ClientState, str, int]]:
         """(client, level, camera version) of each frame owed now: a preview where the camera moved since the last
@@ -299,7 +283,7 @@ class LiveView:
             size = self.preview_size if level == "preview" else self.refined_size
             image, seconds = self.render_frame(camera.wxyz, camera.position, camera.fov, camera.aspect, size)
             state.client.scene.set_background_image(image, format="jpeg", jpeg_quality=90)
-            self.times.seconds[level].append(seconds)
+            self.frame_seconds[level].append(seconds)
             self.frames_sent += 1
             self.last_image = image
             with self._lock:
@@ -413,6 +397,6 @@ class LiveViewer(pl.Callback):
 
     def teardown(self, trainer, pl_module, stage: str) -> None:
         if self.view is not None and stage == "fit":
-            self.frame_seconds = self.view.times.seconds
+            self.frame_seconds = self.view.frame_seconds
             self.view.close()
             self.view = None
