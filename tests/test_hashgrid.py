@@ -9,10 +9,13 @@ import pytest
 import torch
 
 from nerf_lab.engine.fields import HashGridField, truncated_exp
+from nerf_lab.errors import UserInputError
 from nerf_lab.engine.hashgrid import (
     METHODS,
     PRIMES,
     HashEncoding,
+    _wrap,
+    fused_hash_encode,
     hash_encode,
     level_resolutions,
     level_sizes,
@@ -198,3 +201,41 @@ def test_compiled_encoding_equals_the_eager_one():
         a.sum().backward()
         b.sum().backward()
     torch.testing.assert_close(eager.table.grad, compiled.table.grad, rtol=1e-5, atol=1e-5)
+
+
+@pytest.mark.parametrize("log2_table_size", [10, 12])
+def test_fused_encoding_equals_the_level_major_one_with_and_without_grad(log2_table_size):
+    """fused_hash_encode (the form torch.compile gets) against hash_encode, eagerly: values and the table's gradient,
+    on a layout with dense levels and hashed ones."""
+    torch.manual_seed(3)
+    enc = HashEncoding(n_levels=5, n_features=3, log2_table_size=log2_table_size, base_resolution=4, max_resolution=96)
+    assert any((r + 1) ** 3 <= s for r, s in zip(enc.resolutions, enc.sizes))
+    assert any((r + 1) ** 3 > s for r, s in zip(enc.resolutions, enc.sizes))
+    table = enc.table.detach().normal_().requires_grad_()
+    x = torch.rand(257, 3)
+    reference = hash_encode(x, table, enc.resolutions, enc.sizes)
+    fused = fused_hash_encode(x, table, enc.resolutions, enc.sizes)
+    torch.testing.assert_close(fused, reference)
+    with torch.no_grad():
+        torch.testing.assert_close(fused_hash_encode(x, table, enc.resolutions, enc.sizes), reference)
+    weights = torch.randn_like(reference)
+    (grad_reference,) = torch.autograd.grad((reference * weights).sum(), table)
+    (grad_fused,) = torch.autograd.grad((fused * weights).sum(), table)
+    torch.testing.assert_close(grad_fused, grad_reference)
+
+
+def test_a_table_size_that_is_not_a_power_of_two_hashes_by_remainder():
+    hashed = torch.tensor([5, 17, 1023, 4096 + 7])
+    assert _wrap(hashed, torch.tensor(1000), [1000]).tolist() == [5, 17, 23, 103]
+    assert _wrap(hashed, torch.tensor(1024), [1024]).tolist() == [5, 17, 1023, 7]
+
+
+def test_compile_auto_follows_the_compiler_and_rejects_other_values(monkeypatch):
+    from nerf_lab.engine import hashgrid
+
+    monkeypatch.setattr(hashgrid, "compiler_available", lambda: False)
+    assert HashEncoding(n_levels=2, log2_table_size=8, max_resolution=32, compile="auto").compile is False
+    monkeypatch.setattr(hashgrid, "compiler_available", lambda: True)
+    assert HashEncoding(n_levels=2, log2_table_size=8, max_resolution=32, compile="auto").compile is True
+    with pytest.raises(UserInputError, match="true, false or auto"):
+        HashEncoding(n_levels=2, log2_table_size=8, max_resolution=32, compile="yes")

@@ -24,7 +24,7 @@ field:
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_bias: 0.0
   method: index_select   # how the table is gathered (nerf_lab/engine/hashgrid.py; the bench times both)
-  compile: false         # true: torch.compile the encoding (4.5x faster alone on 1 thread; docs/performance.md: Accuracy per second)
+  compile: auto          # torch.compile the encoding where a C++ compiler is found (4.6x faster forward + backward; docs/performance.md)
   fuse_linear_relu: true
 coarse_field: ${model.field}   # the one field renders: there is no fine pass
 fine_field: null

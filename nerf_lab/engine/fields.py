@@ -180,9 +180,9 @@ class HashGridField(nn.Module):
 
     Positions are normalised to [0, 1]³ over the box ``aabb`` (x_min, y_min, z_min, x_max, y_max, z_max);
     outside it the density is 0 (the scene is declared inside). The direction's part of the colour MLP's
-    first layer is computed once per ray. With ``compile`` the encoding runs through ``torch.compile``
-    (4.5× faster forward + backward alone on one thread here, far slower beside other busy processes, so
-    off by default; the first call pays ~13 s of compiling; where compiling fails it warns and runs eagerly).
+    first layer is computed once per ray. With ``compile`` (true, false, or ``auto``: where a C++ compiler is
+    found) the encoding runs through ``torch.compile`` (``nerf_lab.engine.hashgrid.compiled_hash_encode``; the
+    first calls pay ~10 s of compiling, less from Inductor's cache; where compiling fails it warns and runs eagerly).
     """
 
     def __init__(
@@ -200,7 +200,7 @@ class HashGridField(nn.Module):
         use_viewdirs: bool = True,
         density_bias: float = 0.0,
         method: str = "index_select",
-        compile: bool = False,
+        compile: bool | str = False,
         fuse_linear_relu: bool = True,
     ) -> None:
         super().__init__()

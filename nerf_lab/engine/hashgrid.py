@@ -7,16 +7,20 @@ learnable ``F``-vectors (directly where the level's (N_l + 1)^3 vertices fit in 
 spatial hash ``(x_0·1 ⊕ x_1·2654435761 ⊕ x_2·805459861) mod T``), and the corner vectors are trilinearly
 interpolated. The levels' outputs are concatenated: (N, L·F).
 
-The cost on a CPU is the gather and its backward (a scatter-add into the table). ``method`` picks how:
+The cost on a CPU is the gather and its backward (a scatter-add into the table). Eagerly, ``method`` picks how:
 ``index_select`` (a row gather, multiply and sum; its backward is ``index_add_`` into the table) or
 ``embedding_bag`` (one fused gather + weighted sum per (level, point) bag). ``table[idx]`` (advanced
-indexing) is not offered: its backward, ``index_put_`` with accumulation, was 4× slower than
-``index_add_`` here. ``compile=True`` runs the encoding through ``torch.compile``, which fuses the index
-arithmetic (4.5× faster forward + backward alone on one thread; docs/performance.md: Accuracy per second).
+indexing) is not offered eagerly: its backward, ``index_put_`` with accumulation, was 4× slower than
+``index_add_`` here. ``compile=True`` (``auto`` in ``model=hashgrid``: on wherever it compiles) runs
+:func:`fused_hash_encode` through ``torch.compile``: one loop per point and level computes the corners, gathers
+and weights them, and its backward adds into the table in one more (docs/performance.md: the hash grid's step,
+second round). Its kernels run on one thread (Inductor's ``cpp.threads=1``): with two OpenMP threads the
+generated gather ran 20× slower than with one on a 2-core CPU.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 
 import torch
@@ -89,9 +93,64 @@ def level_corners(x: Tensor, resolutions: list[int], sizes: list[int]) -> tuple[
             idx = cx + stride * cy + stride * stride * cz
         else:
             size = torch.tensor([sizes[level] for level in levels], device=x.device)[:, None, None, None, None]
-            idx = torch.remainder(torch.bitwise_xor(torch.bitwise_xor(cx * PRIMES[0], cy * PRIMES[1]), cz * PRIMES[2]), size)
+            idx = _wrap(torch.bitwise_xor(torch.bitwise_xor(cx * PRIMES[0], cy * PRIMES[1]), cz * PRIMES[2]), size,
+                        [sizes[level] for level in levels])
         parts.append(idx.reshape(len(levels), n_points, 8) + offsets[levels[0] : levels[-1] + 1, None, None])
     return torch.cat(parts, dim=0), weights
+
+
+def _wrap(hashed: Tensor, size: Tensor, sizes: list[int]) -> Tensor:
+    """``hashed mod size`` for non-negative hashes: a bit mask where every size is a power of two (a table of
+    2^k entries, as ``HashEncoding`` makes), the same values without an integer division."""
+    if all(s & (s - 1) == 0 for s in sizes):
+        return torch.bitwise_and(hashed, size - 1)
+    return torch.remainder(hashed, size)
+
+
+def fused_hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[int]) -> Tensor:
+    """:func:`hash_encode` written for ``torch.compile``: point-major (point, level, corner) throughout, every
+    level's dense and hashed index computed and one selected, the gather as ``table[idx]``. Compiled, it is
+    one loop per point and level with nothing but constant strides, and its backward one scatter loop; eagerly it
+    is slower than :func:`hash_encode` (it computes both indices and gathers point-major). Same values as
+    :func:`hash_encode` (tested); computed in the table's dtype outside any autocast region.
+
+    Args:
+        x: (N, 3) points in [0, 1]^3 (clamped).
+        table: (sum(sizes), F).
+        resolutions, sizes: per level.
+
+    Returns:
+        (N, L·F).
+    """
+    n_points, n_levels = x.shape[0], len(resolutions)
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        x = x.to(table.dtype)
+        res = torch.tensor(resolutions, dtype=x.dtype, device=x.device)  # (L,)
+        pos = x.clamp(0.0, 1.0)[:, None, :] * res[:, None]  # (N, L, 3)
+        base = pos.detach().floor().clamp_max(res[:, None] - 1)
+        frac = pos - base
+        low = base.long()
+        dim_weights = torch.stack([1.0 - frac, frac], dim=-1)  # (N, L, 3, 2)
+        dim_coords = torch.stack([low, low + 1], dim=-1)
+        weights = (dim_weights[:, :, 0, :, None, None] * dim_weights[:, :, 1, None, :, None]
+                   * dim_weights[:, :, 2, None, None, :]).reshape(n_points, n_levels, 8)
+        cx = dim_coords[:, :, 0, :, None, None]
+        cy = dim_coords[:, :, 1, None, :, None]
+        cz = dim_coords[:, :, 2, None, None, :]
+        per_level = dict(device=x.device)
+        stride = torch.tensor([r + 1 for r in resolutions], **per_level)[:, None, None, None]
+        dense = torch.tensor([(r + 1) ** 3 <= s for r, s in zip(resolutions, sizes)], **per_level)[:, None, None, None]
+        size = torch.tensor(sizes, **per_level)[:, None, None, None]
+        offsets = torch.tensor([sum(sizes[:level]) for level in range(n_levels)], **per_level)[:, None]
+        hashed = _wrap(torch.bitwise_xor(torch.bitwise_xor(cx * PRIMES[0], cy * PRIMES[1]), cz * PRIMES[2]), size,
+                       [s for r, s in zip(resolutions, sizes) if (r + 1) ** 3 > s] or [1])
+        idx = torch.where(dense, cx + stride * cy + stride * stride * cz, hashed).reshape(n_points, n_levels, 8)
+        rows = table[idx + offsets]  # (N, L, 8, F)
+        if torch.is_grad_enabled():  # a reduction whose backward is one scatter loop
+            features = (rows * weights[..., None]).sum(dim=2)  # (N, L, F)
+        else:  # the corners unrolled: one loop over (point, level, feature), 1.5x faster compiled without grad
+            features = sum(rows[:, :, c] * weights[:, :, c, None] for c in range(8))
+        return features.reshape(n_points, n_levels * table.shape[1])
 
 
 def hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[int],
@@ -125,22 +184,34 @@ def hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[in
         return features.reshape(n_levels, n_points, n_features).permute(1, 0, 2).reshape(n_points, n_levels * n_features)
 
 
+def compiler_available() -> bool:
+    """Whether ``torch.compile`` can build CPU kernels here: a C++ compiler on the PATH (``$CXX``, ``c++``, ``g++``
+    or ``clang++``). What ``compile="auto"`` decides by; a compile that still fails falls back to eager."""
+    import os
+    import shutil
+
+    return any(shutil.which(name) for name in (os.environ.get("CXX", ""), "c++", "g++", "clang++") if name)
+
+
 class HashEncoding(nn.Module):
     """Module form of :func:`hash_encode`: the table as one parameter, initialised uniform in ±1e-4 (as
-    the paper does). The table parameter carries ``no_weight_decay = True`` (the paper regularises the
+    the paper does). ``compile``: true, false, or ``auto`` (true where :func:`compiler_available`). The table parameter carries ``no_weight_decay = True`` (the paper regularises the
     MLP weights, not the table; ``nerf_lab.training.optim.adam`` reads it)."""
 
     def __init__(self, n_levels: int = 16, n_features: int = 2, log2_table_size: int = 19,
                  base_resolution: int = 16, max_resolution: int = 2048, method: str = "index_select",
-                 compile: bool = False) -> None:
+                 compile: bool | str = False) -> None:
         super().__init__()
+        if compile not in (True, False, "auto"):
+            raise UserInputError(f"compile must be true, false or auto, got {compile!r}")
         if n_features < 1 or not 1 <= log2_table_size <= 30:
             raise UserInputError(f"need n_features >= 1 and 1 <= log2_table_size <= 30, got {n_features}, {log2_table_size}")
         if method not in METHODS:
             raise UserInputError(f"method must be one of {METHODS}, got {method!r}")
         self.resolutions = level_resolutions(n_levels, base_resolution, max_resolution)
         self.sizes = level_sizes(self.resolutions, 2**log2_table_size)
-        self.n_features, self.method, self.compile = n_features, method, bool(compile)
+        self.n_features, self.method = n_features, method
+        self.compile = compiler_available() if compile == "auto" else bool(compile)
         self.table = nn.Parameter(torch.empty(sum(self.sizes), n_features).uniform_(-1e-4, 1e-4))
         self.table.no_weight_decay = True
 
@@ -150,30 +221,35 @@ class HashEncoding(nn.Module):
 
     def forward(self, x: Tensor) -> Tensor:
         """(N, 3) in [0, 1] -> (N, L·F) in the table's dtype."""
-        if self.compile and not torch.compiler.is_compiling():
-            return compiled_hash_encode(self.resolutions, self.sizes, self.method)(x, self.table)
+        if torch.compiler.is_compiling():  # inside a compiled field (system.compile_fields)
+            return fused_hash_encode(x, self.table, self.resolutions, self.sizes)
+        if self.compile:
+            with torch.autocast(device_type=x.device.type, enabled=False):  # one compiled graph in and out of autocast
+                return compiled_hash_encode(self.resolutions, self.sizes)(x.to(self.table.dtype), self.table)
         return hash_encode(x, self.table, self.resolutions, self.sizes, self.method)
 
 
 _COMPILED: dict[tuple, object] = {}
 
 
-def compiled_hash_encode(resolutions: list[int], sizes: list[int], method: str = "index_select"):
-    """:func:`hash_encode` for one level layout through ``torch.compile`` — a function of ``(x, table)``
-    whose number of points is dynamic (one compile for every batch size) and whose layout is constant —
-    compiled once per process and layout; or, with one warning, :func:`hash_encode` itself where the
-    first compiled call fails (e.g. no C++ compiler)."""
-    key = (tuple(resolutions), tuple(sizes), method)
+def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
+    """:func:`fused_hash_encode` for one level layout through ``torch.compile`` — a function of ``(x, table)``
+    whose number of points is dynamic (one compile for every batch size) and whose layout is constant, its
+    kernels on one thread — compiled once per process and layout (and once more for no-grad calls); or, with
+    one warning, :func:`hash_encode` itself where the first compiled call fails (e.g. no C++ compiler)."""
+    key = (tuple(resolutions), tuple(sizes))
     if key in _COMPILED:
         return _COMPILED[key]
-    layout = (list(resolutions), list(sizes), method)
+    layout = (list(resolutions), list(sizes))
 
     def encode(x: Tensor, table: Tensor) -> Tensor:
-        return hash_encode(x, table, *layout)
+        return fused_hash_encode(x, table, *layout)
 
-    compiled_encode = torch.compile(encode)
+    compiled_encode = torch.compile(encode, options={"cpp.threads": 1})
 
     def compiled(x: Tensor, table: Tensor) -> Tensor:
+        if x.shape[0] < 2:  # a 0- or 1-point batch would be a shape of its own: not worth a compile
+            return hash_encode(x, table, *layout)
         torch._dynamo.mark_dynamic(x, 0)  # the points vary (an occupancy grid's packed samples); the layout not
         return compiled_encode(x, table)
 
@@ -186,12 +262,16 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int], method: str =
 
             first = str(err).splitlines()[0] if str(err) else type(err).__name__
             logging.getLogger(__name__).warning("hash encoding: torch.compile failed (%s); running eagerly", first)
-            _COMPILED[key] = encode
-            out = encode(x, table)
+            _COMPILED[key] = functools.partial(_eager, layout=layout)
+            out = hash_encode(x, table, *layout)
         return out
 
     _COMPILED[key] = first_call
     return first_call
+
+
+def _eager(x: Tensor, table: Tensor, layout: tuple) -> Tensor:
+    return hash_encode(x, table, *layout)
 
 
 #: Real spherical-harmonics coefficients of degrees 0–3 (16 functions), as tiny-cuda-nn evaluates them.

@@ -64,6 +64,7 @@ class Case:
     render_chunk: int = 1024
     field: str = "mlp"  # mlp (NeRFField, coarse + fine) or hashgrid (HashGridField, one field)
     occupancy: bool = False  # skip empty space with a grid occupied only within OCCUPIED_RADIUS of the origin
+    encoding_compile: bool | str = "auto"  # the hash grid's model.field.compile
 
 
 #: The bench's occupancy cases keep the samples within this radius of the origin (the rays aim through it):
@@ -78,6 +79,8 @@ CASES = {
     "fast_occupancy": Case("fast + occupancy grid", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256, occupancy=True),
     "hashgrid": Case("hash grid (model=hashgrid), 64 + occupancy", 1, 64, (), 0, 0, True, 64, 0, micro_batch=1024,
                      field="hashgrid", occupancy=True),
+    "hashgrid_eager": Case("hash grid, eager encoding (model.field.compile=false)", 1, 64, (), 0, 0, True, 64, 0,
+                           micro_batch=1024, field="hashgrid", occupancy=True, encoding_compile=False),
 }
 
 
@@ -121,7 +124,8 @@ def _fields(case: Case, device: str = "cpu", fused: bool = True):
 
     if case.field == "hashgrid":
         return HashGridField(aabb=(-2, -2, -2, 2, 2, 2), n_levels=8, n_features=4, log2_table_size=16,
-                             max_resolution=256, fuse_linear_relu=fused).to(device), None
+                             max_resolution=256, fuse_linear_relu=fused,
+                             compile=case.encoding_compile).to(device), None
     make = lambda: NeRFField(case.depth, case.width, case.skips, case.pos_freqs, case.dir_freqs, case.use_viewdirs,  # noqa: E731
                              fuse_linear_relu=fused)
     return make().to(device), make().to(device)
