@@ -109,3 +109,16 @@ def test_a_hash_grid_step_splits_into_its_phases_and_the_engine_is_given_back():
     assert (hashgrid.HashEncoding.forward, volume_rendering.render_rays, volume_rendering.evaluate_field) == originals
     with labelled_phases():
         assert hashgrid.HashEncoding.forward is not originals[0]
+
+
+def test_the_compiled_hash_grid_step_is_set_against_the_eager_one_per_precision():
+    rows = [{"case": bench.CASES["hashgrid"].name, "precision": "fp32", "train_rays_per_s": 300.0},
+            {"case": bench.CASES["hashgrid_eager"].name, "precision": "fp32", "train_rays_per_s": 100.0},
+            {"case": bench.CASES["hashgrid"].name, "precision": "bf16", "train_rays_per_s": 90.0},
+            {"case": bench.CASES["hashgrid_eager"].name, "precision": "bf16", "train_rays_per_s": 100.0},
+            {"case": bench.CASES["fast"].name, "precision": "fp32", "train_rays_per_s": 5.0}]
+    lines = bench.compiled_against_eager(rows)
+    assert len(lines) == 2
+    assert "(fp32): 3.00x the train rays/s (as fast or faster)" in lines[0]
+    assert "(bf16): 0.90x the train rays/s (SLOWER)" in lines[1]
+    assert bench.compiled_against_eager(rows[:1] + rows[4:]) == []

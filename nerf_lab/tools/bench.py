@@ -63,13 +63,15 @@ class Case:
     micro_batch: int = 128
     render_chunk: int = 1024
     field: str = "mlp"  # mlp (NeRFField, coarse + fine) or hashgrid (HashGridField, one field)
-    occupancy: bool = False  # skip empty space with a grid occupied only within OCCUPIED_RADIUS of the origin
+    occupancy: bool = False  # skip empty space with a grid occupied only within occupied_radius of the origin
+    occupied_radius: float = 0.5
     encoding_compile: bool | str = "auto"  # the hash grid's model.field.compile
 
 
-#: The bench's occupancy cases keep the samples within this radius of the origin (the rays aim through it):
-#: a fixed sparsity standing for a trained grid's (on the bench's rays, ~1/4 of the samples in [2, 6]).
-OCCUPIED_RADIUS = 0.5
+#: The bench's occupancy cases keep the samples within ``Case.occupied_radius`` of the origin (the rays aim through
+#: it): a fixed sparsity standing for a trained grid's. At 0.5, 2.2 of the hash grid's 64 samples per ray; at 0.75,
+#: ~6, what it keeps training on mic at 100×100 (6.1 samples per ray).
+HASHGRID_RADIUS = 0.75
 
 CASES = {
     "paper": Case("paper 8x256, 64+128", 8, 256, (4,), 10, 4, True, 64, 128),
@@ -78,9 +80,10 @@ CASES = {
     "fast": Case("3x128, 32+32 (the fast preset's fine field)", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256),
     "fast_occupancy": Case("fast + occupancy grid", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256, occupancy=True),
     "hashgrid": Case("hash grid (model=hashgrid), 64 + occupancy", 1, 64, (), 0, 0, True, 64, 0, micro_batch=1024,
-                     field="hashgrid", occupancy=True),
+                     field="hashgrid", occupancy=True, occupied_radius=HASHGRID_RADIUS),
     "hashgrid_eager": Case("hash grid, eager encoding (model.field.compile=false)", 1, 64, (), 0, 0, True, 64, 0,
-                           micro_batch=1024, field="hashgrid", occupancy=True, encoding_compile=False),
+                           micro_batch=1024, field="hashgrid", occupancy=True, encoding_compile=False,
+                           occupied_radius=HASHGRID_RADIUS),
 }
 
 
@@ -132,7 +135,7 @@ def _fields(case: Case, device: str = "cpu", fused: bool = True):
 
 
 def _occupancy(case: Case, device: str = "cpu"):
-    """The case's occupancy grid: cells within OCCUPIED_RADIUS of the origin occupied, skipping on; or None."""
+    """The case's occupancy grid: cells within ``case.occupied_radius`` of the origin occupied, skipping on; or None."""
     if not case.occupancy:
         return None
     from nerf_lab.engine.occupancy import OccupancyGrid
@@ -141,7 +144,7 @@ def _occupancy(case: Case, device: str = "cpu"):
     r = grid.resolution
     axis = (torch.arange(r, device=device) + 0.5) / r * 4 - 2
     centres = torch.stack(torch.meshgrid(axis, axis, axis, indexing="ij"), dim=-1).reshape(-1, 3)
-    grid.occupied.copy_(centres.norm(dim=-1) < OCCUPIED_RADIUS)
+    grid.occupied.copy_(centres.norm(dim=-1) < case.occupied_radius)
     grid.skipping.fill_(True)
     return grid
 
@@ -402,6 +405,7 @@ def markdown(report: Report) -> str:
                      f"{r['bound_rays_per_s']:.0f} | {r['fraction_of_bound']:.0%} | {share} | {in_step} | "
                      f"{r['train_peak_mb']:.0f} | "
                      f"{r['render_rays_per_s']:.0f} | {r['render_100_s']:.2f} | {big} | {r['render_peak_mb']:.0f} |")
+    lines += compiled_against_eager(report.rows)
     phased = [r for r in report.rows if r.get("phases")]
     if phased:
         from nerf_lab.tools.bench_phases import PHASES
@@ -421,6 +425,21 @@ def markdown(report: Report) -> str:
             ops = ", ".join(f"{o['op'].removeprefix('aten::')} {o['share']:.0%}" for o in r["other_ops"])
             lines.append(f"| {r['case']} | {r['precision']} | {ops} |")
     return "\n".join(lines) + "\n"
+
+
+def compiled_against_eager(rows: list[dict]) -> list[str]:
+    """A line per precision at which both ``hashgrid`` (the encoding compiled where it compiles) and
+    ``hashgrid_eager`` ran: the compiled step's train rays/s over the eager one's (>= 1: compiling pays on this
+    machine's threads)."""
+    by = {(r["case"], r["precision"]): r for r in rows}
+    lines = []
+    for precision in dict.fromkeys(r["precision"] for r in rows):
+        compiled, eager = by.get((CASES["hashgrid"].name, precision)), by.get((CASES["hashgrid_eager"].name, precision))
+        if compiled and eager:
+            ratio = compiled["train_rays_per_s"] / eager["train_rays_per_s"]
+            lines.append(f"\nThe hash grid's step with its encoding compiled, against eager ({precision}): "
+                         f"{ratio:.2f}x the train rays/s ({'as fast or faster' if ratio >= 1 else 'SLOWER'}).")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -189,6 +189,7 @@ def _check_field(problems: _Problems, field: str) -> None:
             problems.check(f"{field}.max_resolution", lambda v: None if _is_whole(v) and v >= base else
                            f"a whole number >= {source_key(problems.cfg, f'{field}.base_resolution')}={base}")
         problems.check(f"{field}.method", lambda v: None if v in METHODS else " or ".join(map(repr, METHODS)))
+        problems.check(f"{field}.compile", lambda v: None if v is True or v is False or v == "auto" else "true, false or auto")
         for key in ("color_layers", "color_width"):
             problems.check(f"{field}.{key}", _whole_at_least(1))
         geo = problems.check(f"{field}.geo_features", _whole_at_least(0))
