@@ -3,6 +3,7 @@ freed blocks, the fields build no copy-on-backward nodes, compiled fields keep t
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -221,3 +222,64 @@ def test_adam_takes_the_fused_kernel_and_steps_as_the_plain_one():
         torch.testing.assert_close(p, q, rtol=1e-5, atol=1e-7)
     assert not fusable([torch.nn.Parameter(torch.zeros(2, dtype=torch.float64)).to("meta")])
     assert not fusable([])
+
+
+#: Runs the fused linear + ReLU forward and backward at 40 matrix shapes, largest first, and prints the RSS growth
+#: (MiB) after the first; argv[1]: the primitive cache capacity to set through cap_onednn_primitive_cache, or "none".
+PRIMITIVE_SHAPES = r"""
+import os, sys
+os.environ.pop("ONEDNN_PRIMITIVE_CACHE_CAPACITY", None)
+from nerf_lab.training.allocator import cap_onednn_primitive_cache
+applied = cap_onednn_primitive_cache(None if sys.argv[1] == "none" else int(sys.argv[1]))
+import torch
+from nerf_lab.engine.fused import linear_relu
+torch.set_num_threads(1)
+layers = [torch.nn.Linear(64, 64) for _ in range(3)]
+autocast = torch.autocast("cpu", dtype=torch.bfloat16)
+rss = lambda: int(open("/proc/self/statm").read().split()[1]) * 4096 / 2**20
+start = None
+for n in range(16000, 6000, -250):
+    h = torch.randn(n, 64)
+    with autocast:
+        for layer in layers:
+            h = linear_relu(h, layer)
+    h.float().sum().backward()
+    start = start if start is not None else rss()
+print(applied, rss() - start)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/statm")
+def test_a_capped_primitive_cache_stops_rss_growing_with_every_new_shape():
+    """oneDNN keeps a primitive, with its scratch memory, per matrix shape: over 40 shapes in bf16 the capped cache
+    (onednn_primitive_cache, set through the environment before oneDNN's first primitive) grows RSS less."""
+    from nerf_lab.engine.fused import fused_kernel_available
+
+    if not (fused_kernel_available() and cpu_has_bf16()):
+        pytest.skip("no oneDNN bf16 kernels on this CPU (the growth measured is bf16-mixed training's)")
+
+    def growth(capacity: str) -> tuple[str, float]:
+        done = subprocess.run([sys.executable, "-c", PRIMITIVE_SHAPES, capacity], capture_output=True, text=True,
+                              timeout=120)
+        assert done.returncode == 0, done.stderr
+        applied, mib = done.stdout.split()
+        return applied, float(mib)
+
+    applied, capped = growth("2")
+    _, uncapped = growth("none")
+    assert applied == "True"
+    # here (Intel Xeon, 40 shapes): 43 MiB capped against 88 uncapped; what stays is the heap's fragmentation
+    assert uncapped > 40, uncapped
+    assert capped < 0.75 * uncapped, (capped, uncapped)
+
+
+def test_the_primitive_cache_is_never_set_over_the_users_own(monkeypatch):
+    from nerf_lab.training.allocator import ONEDNN_CACHE_VARIABLE, cap_onednn_primitive_cache
+
+    monkeypatch.setenv(ONEDNN_CACHE_VARIABLE, "7")
+    assert cap_onednn_primitive_cache(128) is False and os.environ[ONEDNN_CACHE_VARIABLE] == "7"
+    monkeypatch.delenv(ONEDNN_CACHE_VARIABLE)
+    assert cap_onednn_primitive_cache(None) is False and ONEDNN_CACHE_VARIABLE not in os.environ
+    with pytest.raises(ValueError, match="whole number"):
+        cap_onednn_primitive_cache(-1)
+    assert cap_onednn_primitive_cache(64) is True and os.environ[ONEDNN_CACHE_VARIABLE] == "64"
