@@ -36,6 +36,6 @@ allocator:
   _target_: nerf_lab.training.allocator.keep_freed_memory
   mmap_threshold_mb: 32
   trim_threshold_mb: 1024
-# oneDNN primitives (a kernel per matrix shape, with its scratch memory) kept at most, instead of oneDNN's 1,024: an
-# occupancy grid's runs go through ever new shapes (nerf_lab/training/allocator.py); null: oneDNN's own setting
-onednn_primitive_cache: 128
+# oneDNN kernels (one per matrix shape, with its scratch memory) kept at most in each of oneDNN's and ideep's caches,
+# instead of 1,024: an occupancy grid's runs go through ever new shapes (nerf_lab/training/allocator.py); null: theirs
+onednn_cache: 128

@@ -43,6 +43,9 @@ def test_a_gpu_takes_bf16_where_it_has_it_else_fp16_with_a_scaler(monkeypatch):
 
 def test_render_chunks_follow_the_device(monkeypatch):
     assert render_chunk_for(torch.device("cpu"), 64) == 1024
+    assert render_chunk_for(torch.device("cpu"), 96) == 640  # 65,536 samples a chunk, in whole 64s of rays
+    assert render_chunk_for(torch.device("cpu"), 192) == 320  # the paper's 64 + 128
+    assert render_chunk_for(torch.device("cpu"), 10_000) == 64
     assert render_chunk_for(torch.device("cpu"), 64, 333) == 333  # a number is kept
     fake_gpu(monkeypatch, bf16=True, free_gib=40.0)
     big = render_chunk_for(torch.device("cuda", 0), 192)

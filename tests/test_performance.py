@@ -225,12 +225,13 @@ def test_adam_takes_the_fused_kernel_and_steps_as_the_plain_one():
 
 
 #: Runs the fused linear + ReLU forward and backward at 40 matrix shapes, largest first, and prints the RSS growth
-#: (MiB) after the first; argv[1]: the primitive cache capacity to set through cap_onednn_primitive_cache, or "none".
+#: (MiB) after the first; argv[1]: the capacity to set through cap_onednn_caches, or "none".
 PRIMITIVE_SHAPES = r"""
 import os, sys
-os.environ.pop("ONEDNN_PRIMITIVE_CACHE_CAPACITY", None)
-from nerf_lab.training.allocator import cap_onednn_primitive_cache
-applied = cap_onednn_primitive_cache(None if sys.argv[1] == "none" else int(sys.argv[1]))
+from nerf_lab.training.allocator import ONEDNN_CACHE_VARIABLES, cap_onednn_caches
+for name in ONEDNN_CACHE_VARIABLES:
+    os.environ.pop(name, None)
+applied = len(cap_onednn_caches(None if sys.argv[1] == "none" else int(sys.argv[1]))) == 2
 import torch
 from nerf_lab.engine.fused import linear_relu
 torch.set_num_threads(1)
@@ -250,9 +251,9 @@ print(applied, rss() - start)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/statm")
-def test_a_capped_primitive_cache_stops_rss_growing_with_every_new_shape():
-    """oneDNN keeps a primitive, with its scratch memory, per matrix shape: over 40 shapes in bf16 the capped cache
-    (onednn_primitive_cache, set through the environment before oneDNN's first primitive) grows RSS less."""
+def test_capped_onednn_caches_stop_rss_growing_with_every_new_shape():
+    """oneDNN (and ideep above it) keep a kernel, with its scratch memory, per matrix shape: over 40 shapes in bf16
+    the capped caches (onednn_cache, set through the environment before oneDNN's first use) grow RSS less."""
     from nerf_lab.engine.fused import fused_kernel_available
 
     if not (fused_kernel_available() and cpu_has_bf16()):
@@ -268,18 +269,21 @@ def test_a_capped_primitive_cache_stops_rss_growing_with_every_new_shape():
     applied, capped = growth("2")
     _, uncapped = growth("none")
     assert applied == "True"
-    # here (Intel Xeon, 40 shapes): 43 MiB capped against 88 uncapped; what stays is the heap's fragmentation
+    # here (Intel Xeon, 40 shapes): 6.5 MiB capped against 86 uncapped (43 with oneDNN's primitive cache alone capped)
     assert uncapped > 40, uncapped
-    assert capped < 0.75 * uncapped, (capped, uncapped)
+    assert capped < 0.4 * uncapped, (capped, uncapped)
 
 
-def test_the_primitive_cache_is_never_set_over_the_users_own(monkeypatch):
-    from nerf_lab.training.allocator import ONEDNN_CACHE_VARIABLE, cap_onednn_primitive_cache
+def test_the_onednn_caches_are_never_set_over_the_users_own(monkeypatch):
+    from nerf_lab.training.allocator import ONEDNN_CACHE_VARIABLES, cap_onednn_caches
 
-    monkeypatch.setenv(ONEDNN_CACHE_VARIABLE, "7")
-    assert cap_onednn_primitive_cache(128) is False and os.environ[ONEDNN_CACHE_VARIABLE] == "7"
-    monkeypatch.delenv(ONEDNN_CACHE_VARIABLE)
-    assert cap_onednn_primitive_cache(None) is False and ONEDNN_CACHE_VARIABLE not in os.environ
+    primitive, lru = ONEDNN_CACHE_VARIABLES
+    monkeypatch.setenv(primitive, "7")
+    monkeypatch.delenv(lru, raising=False)
+    assert cap_onednn_caches(128) == [lru] and os.environ[primitive] == "7" and os.environ[lru] == "128"
+    monkeypatch.delenv(primitive)
+    monkeypatch.delenv(lru)
+    assert cap_onednn_caches(None) == [] and primitive not in os.environ
     with pytest.raises(ValueError, match="whole number"):
-        cap_onednn_primitive_cache(-1)
-    assert cap_onednn_primitive_cache(64) is True and os.environ[ONEDNN_CACHE_VARIABLE] == "64"
+        cap_onednn_caches(-1)
+    assert cap_onednn_caches(64) == [primitive, lru] and os.environ[lru] == "64"

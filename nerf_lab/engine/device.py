@@ -11,6 +11,10 @@ import torch
 #: at once, plus the encodings), a deliberately high estimate
 RENDER_BYTES_PER_SAMPLE = 8192
 CPU_RENDER_CHUNK = 1024  # rays: renders as fast as 4096 on the CPU at under half the memory (docs/performance.md: Performance)
+#: samples per CPU render chunk: 1024 rays of 64 samples (the CPU presets' and the hash grid's); a model with more
+#: samples per ray renders fewer rays a chunk (the paper's 64 + 128: 320), which held its test pass on mic at 100x100
+#: from 1.3 GB RSS to MEASURED (docs/performance.md: memory)
+CPU_RENDER_SAMPLES = 65536
 
 
 @functools.cache
@@ -33,12 +37,13 @@ def auto_precision(accelerator: str = "auto") -> str:
 
 
 def render_chunk_for(device: torch.device, samples_per_ray: int, requested: int | str = "auto") -> int:
-    """Rays per render chunk: ``requested`` when it is a number; for ``auto``, 1024 on the CPU and on a GPU
-    as many as a quarter of its free memory holds (a multiple of 1024, at most 65536)."""
+    """Rays per render chunk: ``requested`` when it is a number; for ``auto``, on the CPU 1024 or as many as hold
+    ``CPU_RENDER_SAMPLES`` samples where that is fewer (a multiple of 64, at least 64), and on a GPU as many as a
+    quarter of its free memory holds (a multiple of 1024, at most 65536)."""
     if requested != "auto":
         return int(requested)
     if device.type != "cuda":
-        return CPU_RENDER_CHUNK
+        return min(CPU_RENDER_CHUNK, max(64, CPU_RENDER_SAMPLES // max(1, samples_per_ray) // 64 * 64))
     free, _ = torch.cuda.mem_get_info(device)
     rays = int(0.25 * free // (max(1, samples_per_ray) * RENDER_BYTES_PER_SAMPLE))
     return max(CPU_RENDER_CHUNK, min(65536, rays // 1024 * 1024))

@@ -46,31 +46,34 @@ def keep_freed_memory(mmap_threshold_mb: int = GLIBC_MMAP_THRESHOLD_MAX_MB, trim
     return bool(mallopt(M_MMAP_THRESHOLD, mmap_threshold_mb * 2**20)) and bool(mallopt(M_TRIM_THRESHOLD, trim))
 
 
-#: The environment variable oneDNN reads its primitive cache's capacity from, once, at its first primitive.
-ONEDNN_CACHE_VARIABLE = "ONEDNN_PRIMITIVE_CACHE_CAPACITY"
+#: Where oneDNN and PyTorch's oneDNN layer (ideep) read their caches' capacities from, once, at first use: oneDNN's
+#: primitive cache, and ideep's own per-thread cache of oneDNN computations. Both hold 1,024 by default.
+ONEDNN_CACHE_VARIABLES = ("ONEDNN_PRIMITIVE_CACHE_CAPACITY", "LRU_CACHE_CAPACITY")
 
 
-def cap_onednn_primitive_cache(capacity: int | None) -> bool:
-    """Keep at most ``capacity`` oneDNN primitives (a kernel built for one matrix shape, with its scratch memory)
-    instead of oneDNN's 1,024. The samples an occupancy grid keeps change in number as it learns, so the
-    field's matrices go through a ladder of shapes (``nerf_lab.engine.occupancy.bucket_size``) and never come
-    back to the early ones; with every primitive kept, a hash-grid run's RSS grew by ~300 MB in 90 s of training
-    on mic at 100x100 (docs/performance.md: memory). Set through the environment, so it applies where oneDNN
-    has not built a primitive in this process yet, and never over a capacity the user set there. Returns whether
-    it was set; None sets nothing."""
-    if capacity is None or ONEDNN_CACHE_VARIABLE in os.environ:
-        return False
+def cap_onednn_caches(capacity: int | None) -> list[str]:
+    """Keep at most ``capacity`` entries in oneDNN's primitive cache and in ideep's computation cache (a kernel
+    built for one matrix shape, with its scratch memory) instead of 1,024 each. The samples an occupancy grid
+    keeps change in number as it learns, so the field's matrices go through a ladder of shapes
+    (``nerf_lab.engine.occupancy.bucket_size``) and seldom come back to the early ones: with every kernel kept, a
+    hash-grid run's RSS rose by ~300 MB in 90 s of training on mic at 100x100; capped at 128, by ~50 MB
+    (docs/performance.md: memory). Set through the environment, so it applies where oneDNN has not run in this
+    process yet, and never over a variable the user set. Returns the variables it set; None sets nothing."""
+    if capacity is None:
+        return []
     if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 0:
-        raise ValueError(f"onednn_primitive_cache must be a whole number >= 0 or null, got {capacity!r}")
-    os.environ[ONEDNN_CACHE_VARIABLE] = str(capacity)
-    return True
+        raise ValueError(f"onednn_cache must be a whole number >= 0 or null, got {capacity!r}")
+    unset = [name for name in ONEDNN_CACHE_VARIABLES if name not in os.environ]
+    for name in unset:
+        os.environ[name] = str(capacity)
+    return unset
 
 
 def apply_run_setting(cfg) -> None:
     """Apply a run config's ``allocator`` (a ``_target_`` node, normally :func:`keep_freed_memory`; null: malloc
-    as it is) and its ``onednn_primitive_cache`` (:func:`cap_onednn_primitive_cache`): what training does before
-    it builds anything, and the render command before it renders."""
-    cap_onednn_primitive_cache(cfg.get("onednn_primitive_cache"))
+    as it is) and its ``onednn_cache`` (:func:`cap_onednn_caches`): what training does before it builds anything,
+    and the render command before it renders."""
+    cap_onednn_caches(cfg.get("onednn_cache"))
     if cfg.get("allocator") is not None:
         from hydra.utils import call
 

@@ -219,8 +219,8 @@ def check_values(cfg: DictConfig) -> None:
     _check_data(problems)
     _check_duration(problems)
     _check_callbacks(problems)
-    if "onednn_primitive_cache" in problems.cfg:
-        problems.check("onednn_primitive_cache",
+    if "onednn_cache" in problems.cfg:
+        problems.check("onednn_cache",
                        lambda v: None if v is None or (_is_whole(v) and v >= 0) else "a whole number >= 0 or null")
     problems.raise_any()
 
