@@ -13,7 +13,7 @@ RENDER_BYTES_PER_SAMPLE = 8192
 CPU_RENDER_CHUNK = 1024  # rays: renders as fast as 4096 on the CPU at under half the memory (docs/performance.md: Performance)
 #: samples per CPU render chunk: 1024 rays of 64 samples (the CPU presets' and the hash grid's); a model with more
 #: samples per ray renders fewer rays a chunk (the paper's 64 + 128: 320), which held its test pass on mic at 100x100
-#: from 1.3 GB RSS to MEASURED (docs/performance.md: memory)
+#: from 1,384 to 935 MB peak RSS (docs/performance.md: memory)
 CPU_RENDER_SAMPLES = 65536
 
 
