@@ -35,16 +35,18 @@ print(applied, resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
 """
 
 
+def script_output(script: str, argument: str) -> tuple[str, float]:
+    """Run ``script`` in a fresh Python with one argument; its two printed words: a flag and a number."""
+    done = subprocess.run([sys.executable, "-c", script, argument], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    flag, number = done.stdout.split()
+    return flag, float(number)
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc malloc settings")
 def test_keep_freed_memory_stops_refaulting_freed_blocks():
-    def faults(mode: str) -> tuple[str, int]:
-        done = subprocess.run([sys.executable, "-c", PAGE_FAULTS, mode], capture_output=True, text=True, timeout=120)
-        assert done.returncode == 0, done.stderr
-        applied, count = done.stdout.split()
-        return applied, int(count)
-
-    applied, tuned = faults("on")
-    _, untuned = faults("off")
+    applied, tuned = script_output(PAGE_FAULTS, "on")
+    _, untuned = script_output(PAGE_FAULTS, "off")
     assert applied == "True"
     # untuned, freed activation blocks go back to the OS and are faulted in again (38k-112k faults over the
     # 16 steps here); tuned, they are reused (4k-8k)
@@ -259,15 +261,8 @@ def test_capped_onednn_caches_stop_rss_growing_with_every_new_shape():
     if not (fused_kernel_available() and cpu_has_bf16()):
         pytest.skip("no oneDNN bf16 kernels on this CPU (the growth measured is bf16-mixed training's)")
 
-    def growth(capacity: str) -> tuple[str, float]:
-        done = subprocess.run([sys.executable, "-c", PRIMITIVE_SHAPES, capacity], capture_output=True, text=True,
-                              timeout=120)
-        assert done.returncode == 0, done.stderr
-        applied, mib = done.stdout.split()
-        return applied, float(mib)
-
-    applied, capped = growth("2")
-    _, uncapped = growth("none")
+    applied, capped = script_output(PRIMITIVE_SHAPES, "2")
+    _, uncapped = script_output(PRIMITIVE_SHAPES, "none")
     assert applied == "True"
     # here (Intel Xeon, 40 shapes): 6.5 MiB capped against 86 uncapped (43 with oneDNN's primitive cache alone capped)
     assert uncapped > 40, uncapped
