@@ -239,3 +239,31 @@ def test_compile_auto_follows_the_compiler_and_rejects_other_values(monkeypatch)
     assert HashEncoding(n_levels=2, log2_table_size=8, max_resolution=32, compile="auto").compile is True
     with pytest.raises(UserInputError, match="true, false or auto"):
         HashEncoding(n_levels=2, log2_table_size=8, max_resolution=32, compile="yes")
+
+
+def test_an_encoding_that_does_not_compile_warns_once_and_runs_eagerly(monkeypatch, caplog):
+    """Where torch.compile fails (no C++ compiler, an unsupported platform), the first call warns and every call
+    gives the eager encoding's values and gradient."""
+    import logging
+
+    from nerf_lab.engine import hashgrid
+
+    def broken_compile(function, **options):
+        def compiled(*args):
+            raise RuntimeError("no working C++ compiler found\nmore detail")
+        return compiled
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    monkeypatch.setattr(hashgrid, "_COMPILED", {})
+    torch.manual_seed(2)
+    enc = HashEncoding(n_levels=3, n_features=2, log2_table_size=9, base_resolution=4, max_resolution=40, compile=True)
+    x = torch.rand(50, 3)
+    with caplog.at_level(logging.WARNING, logger="nerf_lab.engine.hashgrid"):
+        first, second = enc(x), enc(x)
+    warnings = [r.getMessage() for r in caplog.records if "torch.compile failed" in r.getMessage()]
+    assert warnings == ["hash encoding: torch.compile failed (no working C++ compiler found); running eagerly"]
+    reference = hash_encode(x, enc.table, enc.resolutions, enc.sizes)
+    torch.testing.assert_close(first, reference)
+    torch.testing.assert_close(second, reference)
+    second.sum().backward()
+    assert enc.table.grad is not None and enc.table.grad.abs().sum() > 0
