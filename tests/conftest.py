@@ -15,6 +15,10 @@ from omegaconf import DictConfig, OmegaConf
 ROOT = Path(__file__).resolve().parents[1]
 CONF_DIR = ROOT / "conf"
 sys.path.insert(0, str(Path(__file__).parent))
+# model.field.compile=auto runs eagerly in the tests and in the runs they start: on a fresh machine every test process
+# would compile the hash encoding afresh (the suite took 13.6 minutes so from a fresh clone); the tests that build
+# the encoding with compile=True compile it (tests/test_hashgrid.py)
+os.environ.setdefault("NERF_LAB_COMPILE", "0")
 
 #: Overrides that make a run take seconds: the small model, few steps, few views.
 TINY = ["model=small", "debug=fast", "model.n_coarse=8", "model.n_fine=8", "model.micro_batch=128",

@@ -267,3 +267,18 @@ def test_an_encoding_that_does_not_compile_warns_once_and_runs_eagerly(monkeypat
     torch.testing.assert_close(second, reference)
     second.sum().backward()
     assert enc.table.grad is not None and enc.table.grad.abs().sum() > 0
+
+
+def test_nerf_lab_compile_0_turns_auto_off_and_a_compiler_turns_it_on(monkeypatch):
+    from nerf_lab.engine import hashgrid
+
+    monkeypatch.setattr("shutil.which", lambda name: "/usr/bin/" + name if name == "g++" else None)
+    for off in ("0", "false", "OFF", " no "):
+        monkeypatch.setenv(hashgrid.COMPILE_VARIABLE, off)
+        assert hashgrid.compiler_available() is False
+    monkeypatch.setenv(hashgrid.COMPILE_VARIABLE, "1")
+    assert hashgrid.compiler_available() is True
+    monkeypatch.delenv(hashgrid.COMPILE_VARIABLE)
+    assert hashgrid.compiler_available() is True
+    monkeypatch.setattr("shutil.which", lambda name: None)
+    assert hashgrid.compiler_available() is False

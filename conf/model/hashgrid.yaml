@@ -24,7 +24,7 @@ field:
   use_viewdirs: auto     # auto: off when the scene has no view-dependent effect; on for real data
   density_bias: 0.0
   method: index_select   # how the eager encoding gathers the table (nerf_lab/engine/hashgrid.py; the bench times both)
-  compile: auto          # torch.compile the encoding where a C++ compiler is found (5x faster forward + backward here; docs/performance.md)
+  compile: auto          # torch.compile the encoding where a C++ compiler is found and NERF_LAB_COMPILE is not 0 (5x faster forward + backward here; docs/performance.md)
   fuse_linear_relu: true
 coarse_field: ${model.field}   # the one field renders: there is no fine pass
 fine_field: null

@@ -184,12 +184,20 @@ def hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[in
         return features.reshape(n_levels, n_points, n_features).permute(1, 0, 2).reshape(n_points, n_levels * n_features)
 
 
+#: ``NERF_LAB_COMPILE=0`` (or ``false``, ``off``, ``no``) makes ``compile="auto"`` run eagerly: what the test suite
+#: sets, whose processes would each compile afresh on a new machine (minutes in all); ``compile=true`` still compiles.
+COMPILE_VARIABLE = "NERF_LAB_COMPILE"
+
+
 def compiler_available() -> bool:
     """Whether ``torch.compile`` can build CPU kernels here: a C++ compiler on the PATH (``$CXX``, ``c++``, ``g++``
-    or ``clang++``). What ``compile="auto"`` decides by; a compile that still fails falls back to eager."""
+    or ``clang++``), unless ``NERF_LAB_COMPILE`` says no. What ``compile="auto"`` decides by; a compile that still
+    fails falls back to eager."""
     import os
     import shutil
 
+    if os.environ.get(COMPILE_VARIABLE, "").strip().lower() in ("0", "false", "off", "no"):
+        return False
     return any(shutil.which(name) for name in (os.environ.get("CXX", ""), "c++", "g++", "clang++") if name)
 
 
