@@ -20,7 +20,6 @@ generated gather ran 20× slower than with one on a 2-core CPU.
 
 from __future__ import annotations
 
-import functools
 import math
 
 import torch
@@ -52,6 +51,22 @@ def level_sizes(resolutions: list[int], table_size: int) -> list[int]:
     return [min((res + 1) ** 3, table_size) for res in resolutions]
 
 
+def _dimension_terms(pos: Tensor, res: Tensor) -> tuple[Tensor, Tensor]:
+    """Per dimension, a point's two cell corners: their weights (1 - frac, frac) and integer coordinates (low,
+    low + 1). ``pos`` (..., 3): the points scaled to their level's resolution ``res`` (broadcast to it). Returns
+    (..., 3, 2) each; a point on the far face stays in the last cell."""
+    base = pos.detach().floor().clamp_max(res - 1)
+    frac = pos - base
+    low = base.long()
+    return torch.stack([1.0 - frac, frac], dim=-1), torch.stack([low, low + 1], dim=-1)
+
+
+def _corner_weights(dim_weights: Tensor) -> Tensor:
+    """(..., 3, 2) per-dimension weights -> (..., 8) trilinear weights of the 2 × 2 × 2 corners (x outermost)."""
+    w = dim_weights
+    return (w[..., 0, :, None, None] * w[..., 1, None, :, None] * w[..., 2, None, None, :]).flatten(-3)
+
+
 def level_corners(x: Tensor, resolutions: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
     """The 8 cell corners of every point at every level: their table indices and trilinear weights.
 
@@ -70,15 +85,8 @@ def level_corners(x: Tensor, resolutions: list[int], sizes: list[int]) -> tuple[
     """
     n_points = x.shape[0]
     res = torch.tensor(resolutions, dtype=x.dtype, device=x.device)[:, None, None]  # (L, 1, 1)
-    pos = x.clamp(0.0, 1.0)[None] * res  # (L, N, 3)
-    base = pos.detach().floor().clamp_max(res - 1)  # a point on the far face stays in the last cell
-    frac = pos - base
-    low = base.long()  # (L, N, 3)
-    # per dimension, the two corners' weights (1 - frac, frac) and coordinates (low, low + 1): (L, N, 3, 2)
-    dim_weights = torch.stack([1.0 - frac, frac], dim=-1)
-    dim_coords = torch.stack([low, low + 1], dim=-1)
-    weights = (dim_weights[:, :, 0, :, None, None] * dim_weights[:, :, 1, None, :, None]
-               * dim_weights[:, :, 2, None, None, :]).reshape(len(resolutions), n_points, 8)
+    dim_weights, dim_coords = _dimension_terms(x.clamp(0.0, 1.0)[None] * res, res)  # (L, N, 3, 2)
+    weights = _corner_weights(dim_weights)  # (L, N, 8)
     dense = [(r + 1) ** 3 <= s for r, s in zip(resolutions, sizes)]
     offsets = torch.tensor([sum(sizes[:level]) for level in range(len(sizes))], device=x.device)
     parts = []
@@ -125,15 +133,9 @@ def fused_hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: l
     n_points, n_levels = x.shape[0], len(resolutions)
     with torch.autocast(device_type=x.device.type, enabled=False):
         x = x.to(table.dtype)
-        res = torch.tensor(resolutions, dtype=x.dtype, device=x.device)  # (L,)
-        pos = x.clamp(0.0, 1.0)[:, None, :] * res[:, None]  # (N, L, 3)
-        base = pos.detach().floor().clamp_max(res[:, None] - 1)
-        frac = pos - base
-        low = base.long()
-        dim_weights = torch.stack([1.0 - frac, frac], dim=-1)  # (N, L, 3, 2)
-        dim_coords = torch.stack([low, low + 1], dim=-1)
-        weights = (dim_weights[:, :, 0, :, None, None] * dim_weights[:, :, 1, None, :, None]
-                   * dim_weights[:, :, 2, None, None, :]).reshape(n_points, n_levels, 8)
+        res = torch.tensor(resolutions, dtype=x.dtype, device=x.device)[:, None]  # (L, 1)
+        dim_weights, dim_coords = _dimension_terms(x.clamp(0.0, 1.0)[:, None, :] * res, res)  # (N, L, 3, 2)
+        weights = _corner_weights(dim_weights)  # (N, L, 8)
         cx = dim_coords[:, :, 0, :, None, None]
         cy = dim_coords[:, :, 1, None, :, None]
         cz = dim_coords[:, :, 2, None, None, :]
@@ -253,11 +255,14 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
     def encode(x: Tensor, table: Tensor) -> Tensor:
         return fused_hash_encode(x, table, *layout)
 
+    def eager(x: Tensor, table: Tensor) -> Tensor:
+        return hash_encode(x, table, *layout)
+
     compiled_encode = torch.compile(encode, options={"cpp.threads": 1})
 
     def compiled(x: Tensor, table: Tensor) -> Tensor:
         if x.shape[0] < 2:  # a 0- or 1-point batch would be a shape of its own: not worth a compile
-            return hash_encode(x, table, *layout)
+            return eager(x, table)
         torch._dynamo.mark_dynamic(x, 0)  # the points vary (an occupancy grid's packed samples); the layout not
         return compiled_encode(x, table)
 
@@ -270,16 +275,12 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
 
             first = str(err).splitlines()[0] if str(err) else type(err).__name__
             logging.getLogger(__name__).warning("hash encoding: torch.compile failed (%s); running eagerly", first)
-            _COMPILED[key] = functools.partial(_eager, layout=layout)
-            out = hash_encode(x, table, *layout)
+            _COMPILED[key] = eager
+            out = eager(x, table)
         return out
 
     _COMPILED[key] = first_call
     return first_call
-
-
-def _eager(x: Tensor, table: Tensor, layout: tuple) -> Tensor:
-    return hash_encode(x, table, *layout)
 
 
 #: Real spherical-harmonics coefficients of degrees 0–3 (16 functions), as tiny-cuda-nn evaluates them.
