@@ -182,7 +182,7 @@ class HashGridField(nn.Module):
     outside it the density is 0 (the scene is declared inside). The direction's part of the colour MLP's
     first layer is computed once per ray. With ``compile`` (true, false, or ``auto``: where a C++ compiler is
     found) the encoding runs through ``torch.compile`` (``nerf_lab.engine.hashgrid.compiled_hash_encode``; the
-    first calls pay ~10 s of compiling, less from Inductor's cache; where compiling fails it warns and runs eagerly).
+    first calls pay ~12 s of compiling, less from Inductor's cache; where compiling fails it warns and runs eagerly).
     """
 
     def __init__(

@@ -56,7 +56,7 @@ def cap_onednn_caches(capacity: int | None) -> list[str]:
     built for one matrix shape, with its scratch memory) instead of 1,024 each. The samples an occupancy grid
     keeps change in number as it learns, so the field's matrices go through a ladder of shapes
     (``nerf_lab.engine.occupancy.bucket_size``) and seldom come back to the early ones: with every kernel kept, a
-    hash-grid run's RSS rose by ~300 MB in 90 s of training on mic at 100x100; capped at 128, by ~50 MB
+    hash-grid run's RSS rose by ~320 MB in 90 s of training on mic at 100x100; capped at 128, by ~60 MB
     (docs/performance.md: memory). Set through the environment, so it applies where oneDNN has not run in this
     process yet, and never over a variable the user set. Returns the variables it set; None sets nothing."""
     if capacity is None:
