@@ -187,3 +187,107 @@ def test_update_schedule_warm_up_and_checkpoint_state():
 def test_bad_grid_settings_are_refused(bad):
     with pytest.raises(ValueError):
         OccupancyGrid(**{"aabb": (-1, -1, -1, 1, 1, 1), **bad})
+
+
+def packed_case(n_rays: int = 7, n_samples: int = 9, seed: int = 0, dtype=torch.float64):
+    """Random (R, S) samples, some kept (one ray keeps none, one keeps all), as dense and packed inputs."""
+    gen = torch.Generator().manual_seed(seed)
+    t = torch.sort(2 + 4 * torch.rand(n_rays, n_samples, generator=gen, dtype=dtype), dim=-1).values
+    sigma = (5 * torch.rand(n_rays, n_samples, generator=gen, dtype=dtype)).requires_grad_()
+    rgb = torch.rand(n_rays, n_samples, 3, generator=gen, dtype=dtype).requires_grad_()
+    keep = torch.rand(n_rays, n_samples, generator=gen) < 0.4
+    keep[1], keep[2] = False, True
+    return t, sigma, rgb, keep
+
+
+@pytest.mark.parametrize("last", ["far", "infinite", "per-ray"])
+def test_packed_compositing_equals_compositing_every_sample_with_the_dropped_ones_empty(last):
+    from nerf_lab.engine.volume_rendering import LAST_DELTA, composite_packed
+
+    t, sigma, rgb, keep = packed_case()
+    last_delta = {"far": 0.3, "infinite": LAST_DELTA, "per-ray": (6.0 - t[:, -1]).clamp_min(0)}[last]
+    background = torch.tensor([0.2, 0.5, 0.9], dtype=t.dtype)
+    dense = composite(rgb * keep[..., None], sigma * keep, t, background, last_delta)
+    ray, sample = keep.nonzero(as_tuple=True)
+    last_column = (last_delta.reshape(-1, 1) if isinstance(last_delta, torch.Tensor)
+                   else torch.full_like(t[:, :1], last_delta))
+    delta = torch.cat([t[:, 1:] - t[:, :-1], last_column], dim=-1)
+    packed = composite_packed(rgb[ray, sample], sigma[ray, sample], t[ray, sample], delta[ray, sample], ray,
+                              t.shape[0], t[:, 0], t[:, -1], background)
+    for key in ("rgb", "opacity", "depth"):
+        torch.testing.assert_close(packed[key], dense[key], rtol=1e-12, atol=1e-12)
+    torch.testing.assert_close(packed["weights"], dense["weights"][ray, sample], rtol=1e-12, atol=1e-12)
+    assert packed["opacity"][1] == 0 and packed["depth"][1] == t[1, -1]  # a ray that keeps nothing: empty, at its end
+    loss = lambda out: (out["rgb"].square().sum() + out["depth"].sum() + out["opacity"].sum())  # noqa: E731
+    dense_grads = torch.autograd.grad(loss(dense), (sigma, rgb))
+    packed_grads = torch.autograd.grad(loss(packed), (sigma, rgb))
+    for a, b in zip(packed_grads, dense_grads):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+@pytest.mark.parametrize("value", [1e8, 1e10, 1e30, float("inf")])
+def test_packed_compositing_stays_finite_and_exact_at_extreme_densities(value):
+    """Opaque samples (their optical depth far past SPENT_OPTICAL_DEPTH, and past float32's range at 1e30) in
+    float32: what lies behind is black, every output finite and equal to the dense composite's."""
+    from nerf_lab.engine.volume_rendering import composite_packed
+
+    t, sigma, rgb, keep = packed_case(dtype=torch.float32, seed=3)
+    sigma = sigma.detach().clone()
+    sigma[:, 3] = value
+    keep[:, 3] = True
+    dense = composite(rgb * keep[..., None], sigma * keep, t, torch.ones(3), 1e10)
+    ray, sample = keep.nonzero(as_tuple=True)
+    delta = torch.cat([t[:, 1:] - t[:, :-1], torch.full_like(t[:, :1], 1e10)], dim=-1)
+    packed = composite_packed(rgb[ray, sample], sigma[ray, sample], t[ray, sample], delta[ray, sample], ray,
+                              t.shape[0], t[:, 0], t[:, -1], torch.ones(3))
+    for key in ("rgb", "opacity", "depth"):
+        assert torch.isfinite(packed[key]).all()
+        torch.testing.assert_close(packed[key], dense[key], rtol=1e-5, atol=1e-6)
+    packed["rgb"].sum().backward()
+    assert torch.isfinite(rgb.grad).all()
+    sigma[0, 3] = float("nan")
+    with pytest.raises(FloatingPointError, match="NaN"):
+        composite_packed(None, sigma[ray, sample], t[ray, sample], delta[ray, sample], ray, t.shape[0], t[:, 0],
+                         t[:, -1])
+
+
+class UnpackedSphere(SphereField):
+    """The sphere without ``forward_packed``: evaluated at every sample, the dropped ones masked and composited
+    densely (the reference the packed path must equal)."""
+
+    def __getattribute__(self, name):
+        if name == "forward_packed":
+            raise AttributeError(name)
+        return super().__getattribute__(name)
+
+
+@pytest.mark.parametrize("fine", [False, True])
+@pytest.mark.parametrize("ndc", [False, True])
+def test_rendering_packed_equals_rendering_every_sample_masked(fine, ndc):
+    """render_rays with a grid: a field with forward_packed (packed evaluation and compositing) against the same
+    field evaluated at every sample and composited densely; coarse-only and coarse + fine, world and NDC rays."""
+    grid = trained_grid(32)
+    torch.manual_seed(2)
+    origins = torch.tensor([0.0, 0.0, 3.0]).expand(64, 3).contiguous()
+    directions = torch.nn.functional.normalize(torch.randn(64, 3) * 0.15 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
+    sampling = RaySamplingConfig(n_coarse=32, n_fine=16 if fine else 0, near=1.0, far=5.0, last_delta=None)
+    if ndc:
+        from nerf_lab.engine.cameras import NDCCamera
+
+        sampling = RaySamplingConfig(n_coarse=32, n_fine=16 if fine else 0, near=0.0, far=1.0,
+                                     ndc=NDCCamera(fx=50.0, fy=50.0, width=64, height=48))
+    outs, grads = [], []
+    for cls in (SphereField, UnpackedSphere):
+        coarse, fine_field = cls(), (cls() if fine else None)
+        out = render_rays(coarse, fine_field, origins, directions, sampling, torch.ones(3), perturb=False,
+                          occupancy=grid)
+        (out["rgb"].sum() + out["depth"].sum() + out["rgb_coarse"].sum()).backward()
+        outs.append(out)
+        grads.append([f.scale.grad for f in (coarse, fine_field) if f is not None])
+    packed, dense = outs
+    assert 0 < float(packed["opacity"].detach().mean()) < 1  # some rays hit the ball
+    for key in ("rgb", "depth", "opacity", "rgb_coarse", "depth_coarse", "opacity_coarse"):
+        torch.testing.assert_close(packed[key], dense[key], rtol=1e-5, atol=1e-5)
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+    assert int(packed["samples"]) < int(dense["samples"])

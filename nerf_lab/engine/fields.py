@@ -138,7 +138,7 @@ class NeRFField(nn.Module):
         sigma = self._density(h)
         if self.use_viewdirs:
             view = self.view_direction(self.direction_encoding(directions))  # (R, W/2), once per ray
-            h = F.relu(self.view_feature(self.feature(h)) + view[ray_index], inplace=True)
+            h = F.relu(self.view_feature(self.feature(h)) + view.index_select(0, ray_index), inplace=True)  # see HashGridField
         return torch.sigmoid(_at_least_float32(self.rgb_head(h))), sigma
 
 
@@ -264,7 +264,8 @@ class HashGridField(nn.Module):
         """points (N, 3), directions (R, 3), ray_index (N,) -> rgb (N, 3) in [0, 1], sigma (N,) >= 0."""
         sigma, features = self._geometry(points)
         view = self._view(directions)
-        return self._rgb(features, None if view is None else view[ray_index]), sigma
+        # index_select, not view[ray_index]: its backward is an index_add, not a slower accumulating index_put
+        return self._rgb(features, None if view is None else view.index_select(0, ray_index)), sigma
 
 
 class VoxelGridField(nn.Module):
@@ -327,7 +328,7 @@ class VoxelGridField(nn.Module):
         from nerf_lab.engine.hashgrid import _SH_C0, spherical_harmonics
 
         basis = spherical_harmonics(directions)[:, : self.n_harmonics] / _SH_C0  # (R, K), the constant term 1
-        return torch.sigmoid((coefficients * basis[ray_index][:, None, :]).sum(-1)), self._sigma(raw, inside)
+        return torch.sigmoid((coefficients * basis.index_select(0, ray_index)[:, None, :]).sum(-1)), self._sigma(raw, inside)
 
     def regularization(self, generator: torch.Generator | None = None) -> Tensor | None:
         """``tv_weight`` × the total variation over ``tv_vertices`` random vertices (() tensor), or None at 0."""

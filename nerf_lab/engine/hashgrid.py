@@ -115,12 +115,41 @@ def _wrap(hashed: Tensor, size: Tensor, sizes: list[int]) -> Tensor:
     return torch.remainder(hashed, size)
 
 
+def fused_corners(x: Tensor, resolutions: list[int], sizes: list[int]) -> tuple[Tensor, Tensor]:
+    """The 8 cell corners of every point at every level, point-major, for :func:`fused_hash_encode`: every
+    level's dense and hashed index computed and one selected, with constant strides only.
+
+    Args:
+        x: (N, 3) points in [0, 1]^3 (clamped), in the table's dtype.
+        resolutions, sizes: per level.
+
+    Returns:
+        indices (N, L, 8) long into the whole table (the level's offset added); weights (N, L, 8) in x's dtype.
+    """
+    n_points, n_levels = x.shape[0], len(resolutions)
+    res = torch.tensor(resolutions, dtype=x.dtype, device=x.device)[:, None]  # (L, 1)
+    dim_weights, dim_coords = _dimension_terms(x.clamp(0.0, 1.0)[:, None, :] * res, res)  # (N, L, 3, 2)
+    weights = _corner_weights(dim_weights)  # (N, L, 8)
+    cx = dim_coords[:, :, 0, :, None, None]
+    cy = dim_coords[:, :, 1, None, :, None]
+    cz = dim_coords[:, :, 2, None, None, :]
+    per_level = dict(device=x.device)
+    stride = torch.tensor([r + 1 for r in resolutions], **per_level)[:, None, None, None]
+    dense = torch.tensor([(r + 1) ** 3 <= s for r, s in zip(resolutions, sizes)], **per_level)[:, None, None, None]
+    size = torch.tensor(sizes, **per_level)[:, None, None, None]
+    offsets = torch.tensor([sum(sizes[:level]) for level in range(n_levels)], **per_level)[:, None]
+    hashed = _wrap(torch.bitwise_xor(torch.bitwise_xor(cx * PRIMES[0], cy * PRIMES[1]), cz * PRIMES[2]), size,
+                   [s for r, s in zip(resolutions, sizes) if (r + 1) ** 3 > s] or [1])
+    idx = torch.where(dense, cx + stride * cy + stride * stride * cz, hashed).reshape(n_points, n_levels, 8)
+    return idx + offsets, weights
+
+
 def fused_hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[int]) -> Tensor:
-    """:func:`hash_encode` written for ``torch.compile``: point-major (point, level, corner) throughout, every
-    level's dense and hashed index computed and one selected, the gather as ``table[idx]``. Compiled, it is
-    one loop per point and level with nothing but constant strides, and its backward one scatter loop; eagerly it
-    is slower than :func:`hash_encode` (it computes both indices and gathers point-major). Same values as
-    :func:`hash_encode` (tested); computed in the table's dtype outside any autocast region.
+    """:func:`hash_encode` written for ``torch.compile``: point-major (point, level, corner) throughout
+    (:func:`fused_corners`), the gather as ``table[idx]``. Compiled, it is one loop per point and level with
+    nothing but constant strides, and its backward one scatter loop; eagerly it is slower than
+    :func:`hash_encode` (it computes both indices and gathers point-major). Same values as :func:`hash_encode`
+    (tested); computed in the table's dtype outside any autocast region.
 
     Args:
         x: (N, 3) points in [0, 1]^3 (clamped).
@@ -132,27 +161,40 @@ def fused_hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: l
     """
     n_points, n_levels = x.shape[0], len(resolutions)
     with torch.autocast(device_type=x.device.type, enabled=False):
-        x = x.to(table.dtype)
-        res = torch.tensor(resolutions, dtype=x.dtype, device=x.device)[:, None]  # (L, 1)
-        dim_weights, dim_coords = _dimension_terms(x.clamp(0.0, 1.0)[:, None, :] * res, res)  # (N, L, 3, 2)
-        weights = _corner_weights(dim_weights)  # (N, L, 8)
-        cx = dim_coords[:, :, 0, :, None, None]
-        cy = dim_coords[:, :, 1, None, :, None]
-        cz = dim_coords[:, :, 2, None, None, :]
-        per_level = dict(device=x.device)
-        stride = torch.tensor([r + 1 for r in resolutions], **per_level)[:, None, None, None]
-        dense = torch.tensor([(r + 1) ** 3 <= s for r, s in zip(resolutions, sizes)], **per_level)[:, None, None, None]
-        size = torch.tensor(sizes, **per_level)[:, None, None, None]
-        offsets = torch.tensor([sum(sizes[:level]) for level in range(n_levels)], **per_level)[:, None]
-        hashed = _wrap(torch.bitwise_xor(torch.bitwise_xor(cx * PRIMES[0], cy * PRIMES[1]), cz * PRIMES[2]), size,
-                       [s for r, s in zip(resolutions, sizes) if (r + 1) ** 3 > s] or [1])
-        idx = torch.where(dense, cx + stride * cy + stride * stride * cz, hashed).reshape(n_points, n_levels, 8)
-        rows = table[idx + offsets]  # (N, L, 8, F)
+        idx, weights = fused_corners(x.to(table.dtype), resolutions, sizes)
+        rows = table[idx]  # (N, L, 8, F)
         if torch.is_grad_enabled():  # a reduction whose backward is one scatter loop
             features = (rows * weights[..., None]).sum(dim=2)  # (N, L, F)
         else:  # the corners unrolled: one loop over (point, level, feature), 1.5x faster compiled without grad
             features = sum(rows[:, :, c] * weights[:, :, c, None] for c in range(8))
         return features.reshape(n_points, n_levels * table.shape[1])
+
+
+def fused_hash_encode_backward(idx: Tensor, weights: Tensor, grad_features: Tensor, n_entries: int) -> Tensor:
+    """The table's gradient of :func:`fused_hash_encode` from its corners (:func:`fused_corners`: ``idx``,
+    ``weights`` (N, L, 8)) and the features' gradient ``grad_features`` (N, L·F): each corner's weight times its
+    level's gradient, summed into its entry.
+
+    Returns:
+        (n_entries, F) in grad_features' dtype.
+    """
+    n_points, n_levels = idx.shape[:2]
+    n_features = grad_features.shape[1] // n_levels
+    grad_rows = grad_features.reshape(n_points, n_levels, 1, n_features) * weights[..., None].to(grad_features)
+    return torch.zeros(n_entries, n_features, dtype=grad_features.dtype, device=idx.device).index_put_(
+        (idx.reshape(-1),), grad_rows.reshape(-1, n_features), accumulate=True)
+
+
+def fused_hash_encode_with_corners(x: Tensor, table: Tensor, resolutions: list[int],
+                                   sizes: list[int]) -> tuple[Tensor, Tensor, Tensor]:
+    """:func:`fused_hash_encode` without a graph, and the corners (``idx``, ``weights`` (N, L, 8)) its
+    backward (:func:`fused_hash_encode_backward`) needs."""
+    n_points, n_levels = x.shape[0], len(resolutions)
+    with torch.autocast(device_type=x.device.type, enabled=False):
+        idx, weights = fused_corners(x.to(table.dtype), resolutions, sizes)
+        rows = table[idx]  # (N, L, 8, F)
+        features = sum(rows[:, :, c] * weights[:, :, c, None] for c in range(8))
+        return features.reshape(n_points, n_levels * table.shape[1]), idx, weights
 
 
 def hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[int],
@@ -242,11 +284,42 @@ class HashEncoding(nn.Module):
 _COMPILED: dict[tuple, object] = {}
 
 
+class _CompiledHashEncode(torch.autograd.Function):
+    """The compiled encoding as a function of the table: forward the compiled gather (no graph of its own),
+    backward the compiled scatter of :func:`fused_hash_encode_backward`. The two are compiled apart because
+    they want different threads: the gather runs on every intra-op thread (2.4x faster on two than on one here),
+    the scatter on one (two threads adding into shared entries ran it 13x slower than one)."""
+
+    @staticmethod
+    def forward(ctx, x: Tensor, table: Tensor, encode_with_corners, encode_backward) -> Tensor:
+        with torch.no_grad():
+            features, idx, weights = encode_with_corners(x, table)
+        ctx.save_for_backward(idx, weights)
+        ctx.encode_backward, ctx.n_entries = encode_backward, table.shape[0]
+        return features
+
+    @staticmethod
+    def backward(ctx, grad_features: Tensor):
+        idx, weights = ctx.saved_tensors
+        grad_table = ctx.encode_backward(idx, weights, grad_features.contiguous(), ctx.n_entries)
+        return None, grad_table, None, None
+
+
+def _warn_eager(err: Exception, part: str) -> None:
+    """The warning, once per layout and part, that a compile failed and the encoding (or ``part`` of it) runs eagerly."""
+    import logging
+
+    first = str(err).splitlines()[0] if str(err) else type(err).__name__
+    what = f" ({part})" if part else ""
+    logging.getLogger(__name__).warning("hash encoding%s: torch.compile failed (%s); running eagerly", what, first)
+
+
 def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
     """:func:`fused_hash_encode` for one level layout through ``torch.compile`` — a function of ``(x, table)``
-    whose number of points is dynamic (one compile for every batch size) and whose layout is constant, its
-    kernels on one thread — compiled once per process and layout (and once more for no-grad calls); or, with
-    one warning, :func:`hash_encode` itself where the first compiled call fails (e.g. no C++ compiler)."""
+    whose number of points is dynamic (one compile for every batch size) and whose layout is constant —
+    compiled once per process and layout: the gather on every thread, the table's gradient
+    (:class:`_CompiledHashEncode`) on one; or, with one warning, :func:`hash_encode` itself where the first
+    compiled call fails (e.g. no C++ compiler). Differentiable in the table, not in ``x``."""
     key = (tuple(resolutions), tuple(sizes))
     if key in _COMPILED:
         return _COMPILED[key]
@@ -255,26 +328,50 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
     def encode(x: Tensor, table: Tensor) -> Tensor:
         return fused_hash_encode(x, table, *layout)
 
+    def encode_with_corners(x: Tensor, table: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        return fused_hash_encode_with_corners(x, table, *layout)
+
     def eager(x: Tensor, table: Tensor) -> Tensor:
         return hash_encode(x, table, *layout)
 
-    compiled_encode = torch.compile(encode, options={"cpp.threads": 1})
+    compiled_encode = torch.compile(encode)
+    compiled_with_corners = torch.compile(encode_with_corners)
+    compiled_backward = torch.compile(fused_hash_encode_backward, options={"cpp.threads": 1})
+
+    backward_of = {}  # "run": the backward that runs (compiled, or eager where its compile failed)
+
+    def dynamic_backward(idx: Tensor, weights: Tensor, grad_features: Tensor, n_entries: int) -> Tensor:
+        if "run" in backward_of:
+            return backward_of["run"](idx, weights, grad_features, n_entries)
+        try:  # compiled on its first call (the first backward): where that fails, eagerly from then on
+            out = compiled_backward_call(idx, weights, grad_features, n_entries)
+            backward_of["run"] = compiled_backward_call
+        except Exception as err:  # noqa: BLE001 - the eager function is exact
+            _warn_eager(err, "the table's gradient")
+            backward_of["run"] = fused_hash_encode_backward
+            out = fused_hash_encode_backward(idx, weights, grad_features, n_entries)
+        return out
+
+    def compiled_backward_call(idx: Tensor, weights: Tensor, grad_features: Tensor, n_entries: int) -> Tensor:
+        for tensor in (idx, weights, grad_features):
+            torch._dynamo.mark_dynamic(tensor, 0)
+        return compiled_backward(idx, weights, grad_features, n_entries)
 
     def compiled(x: Tensor, table: Tensor) -> Tensor:
-        if x.shape[0] < 2:  # a 0- or 1-point batch would be a shape of its own: not worth a compile
-            return eager(x, table)
+        if x.shape[0] < 2 or x.requires_grad:  # a 0- or 1-point batch would be a shape of its own; x's gradient
+            return eager(x, table)            # is the eager function's
         torch._dynamo.mark_dynamic(x, 0)  # the points vary (an occupancy grid's packed samples); the layout not
-        return compiled_encode(x, table)
+        if torch.is_grad_enabled() and table.requires_grad:
+            return _CompiledHashEncode.apply(x, table, compiled_with_corners, dynamic_backward)
+        with torch.no_grad():
+            return compiled_encode(x, table)
 
     def first_call(x: Tensor, table: Tensor) -> Tensor:
         try:
             out = compiled(x, table)
             _COMPILED[key] = compiled
         except Exception as err:  # noqa: BLE001 - whatever the compiler raises, the eager function is exact
-            import logging
-
-            first = str(err).splitlines()[0] if str(err) else type(err).__name__
-            logging.getLogger(__name__).warning("hash encoding: torch.compile failed (%s); running eagerly", first)
+            _warn_eager(err, "")
             _COMPILED[key] = eager
             out = eager(x, table)
         return out

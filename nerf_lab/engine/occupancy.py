@@ -15,6 +15,7 @@ the field fills later comes back.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
@@ -156,29 +157,37 @@ def bucket_size(n: int, steps_per_octave: int = 8) -> int:
     return -(-n // step) * step
 
 
-def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor | None,
-                   with_rgb: bool = True) -> tuple[Tensor | None, Tensor, Tensor]:
-    """Evaluate a field at the samples ``keep`` marks and give the others density 0 and colour 0.
+class PackedSamples(NamedTuple):
+    """A field evaluated at the kept samples of (R, S) rays, packed in row-major order (sorted by ray).
 
-    A field with ``forward_packed(points (N, 3), directions (R, 3), ray_index (N,))`` (every field of
-    ``nerf_lab.engine.fields``) is evaluated at the kept samples only; another field at every sample, its
-    outputs then zeroed where not kept (the same result, without the saving). Differentiable in the
-    field's parameters. When nothing is kept the field still runs on one sample, scaled by 0, so that
-    the loss stays connected to the parameters (a backward, and a DDP all-reduce, need that).
+    ``ray_index``, ``sample_index`` (N,) long: where each evaluation lies; ``rgb`` (N, 3) or None; ``sigma`` (N,);
+    ``evaluated`` () long: the samples the field ran on (0 when none was kept: the field then ran on one
+    sample scaled by 0, which ``ray_index`` and ``sample_index`` hold as (0, 0))."""
+
+    ray_index: Tensor
+    sample_index: Tensor
+    rgb: Tensor | None
+    sigma: Tensor
+    evaluated: Tensor
+
+
+def packs(field: nn.Module, keep: Tensor | None) -> bool:
+    """Whether :func:`evaluate_packed` runs ``field`` at the ``keep`` samples only: a grid keeps some and the
+    field has ``forward_packed``."""
+    return keep is not None and hasattr(field, "forward_packed")
+
+
+def evaluate_packed(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor,
+                    with_rgb: bool = True) -> PackedSamples:
+    """Evaluate a field with ``forward_packed(points (N, 3), directions (R, 3), ray_index (N,))`` at the samples
+    ``keep`` marks, packed. Differentiable in the field's parameters; when nothing is kept the field still runs
+    on one sample, scaled by 0, so that the loss stays connected to the parameters (a backward, and a DDP
+    all-reduce, need that).
 
     Args:
-        points: (R, S, 3); directions: (R, 3); keep: (R, S) bool, or None for every sample.
+        points: (R, S, 3); directions: (R, 3); keep: (R, S) bool.
         with_rgb: also the colour (else only the density, and rgb is None).
-
-    Returns:
-        rgb (R, S, 3) or None; sigma (R, S); evaluated: () long, the samples the field ran on.
     """
-    n_rays, n_samples = points.shape[:2]
-    if keep is None or not hasattr(field, "forward_packed"):
-        rgb, sigma = field(points, directions) if with_rgb else (None, field.density(points))
-        if keep is not None:
-            sigma, rgb = sigma * keep, None if rgb is None else rgb * keep[..., None]
-        return rgb, sigma, torch.tensor(n_rays * n_samples)
     ray_index, sample_index = keep.nonzero(as_tuple=True)
     scale = 1.0
     if ray_index.numel() == 0:
@@ -190,14 +199,41 @@ def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: T
     run_samples = torch.cat([sample_index, sample_index[:1].expand(padding)]) if padding else sample_index
     packed = points[run_rays, run_samples]  # (N + padding, 3)
     if with_rgb:
-        rgb_packed, sigma_packed = field.forward_packed(packed, directions, run_rays)
-        rgb_packed, sigma_packed = rgb_packed[:n_kept], sigma_packed[:n_kept]
+        rgb, sigma = field.forward_packed(packed, directions, run_rays)
+        rgb, sigma = rgb[:n_kept], sigma[:n_kept]
     else:
-        rgb_packed, sigma_packed = None, field.density(packed)[:n_kept]
-    sigma = torch.zeros(n_rays, n_samples, dtype=sigma_packed.dtype, device=points.device).index_put(
-        (ray_index, sample_index), sigma_packed * scale)
+        rgb, sigma = None, field.density(packed)[:n_kept]
+    if scale == 0.0:
+        sigma, rgb = sigma * scale, None if rgb is None else rgb * scale
+    return PackedSamples(ray_index, sample_index, rgb, sigma, torch.tensor(0 if scale == 0.0 else n_kept))
+
+
+def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor | None,
+                   with_rgb: bool = True) -> tuple[Tensor | None, Tensor, Tensor]:
+    """Evaluate a field at the samples ``keep`` marks and give the others density 0 and colour 0.
+
+    A field with ``forward_packed`` (every field of ``nerf_lab.engine.fields``) is evaluated at the kept
+    samples only (:func:`evaluate_packed`), its outputs scattered back; another field at every sample, its
+    outputs then zeroed where not kept (the same result, without the saving). Differentiable in the
+    field's parameters.
+
+    Args:
+        points: (R, S, 3); directions: (R, 3); keep: (R, S) bool, or None for every sample.
+        with_rgb: also the colour (else only the density, and rgb is None).
+
+    Returns:
+        rgb (R, S, 3) or None; sigma (R, S); evaluated: () long, the samples the field ran on.
+    """
+    n_rays, n_samples = points.shape[:2]
+    if not packs(field, keep):
+        rgb, sigma = field(points, directions) if with_rgb else (None, field.density(points))
+        if keep is not None:
+            sigma, rgb = sigma * keep, None if rgb is None else rgb * keep[..., None]
+        return rgb, sigma, torch.tensor(n_rays * n_samples)
+    packed = evaluate_packed(field, points, directions, keep, with_rgb)
+    where = (packed.ray_index, packed.sample_index)
+    sigma = torch.zeros(n_rays, n_samples, dtype=packed.sigma.dtype, device=points.device).index_put(where, packed.sigma)
     rgb = None
-    if rgb_packed is not None:
-        rgb = torch.zeros(n_rays, n_samples, 3, dtype=rgb_packed.dtype, device=points.device).index_put(
-            (ray_index, sample_index), rgb_packed * scale)
-    return rgb, sigma, torch.tensor(0 if scale == 0.0 else ray_index.numel())
+    if packed.rgb is not None:
+        rgb = torch.zeros(n_rays, n_samples, 3, dtype=packed.rgb.dtype, device=points.device).index_put(where, packed.rgb)
+    return rgb, sigma, packed.evaluated

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor
 
 from nerf_lab.engine.cameras import NDCCamera
-from nerf_lab.engine.occupancy import evaluate_field, kept_samples
+from nerf_lab.engine.occupancy import PackedSamples, evaluate_field, evaluate_packed, kept_samples, packs
 from nerf_lab.engine.sampling import contract, lin_disp_samples, midpoints, pdf_samples, stratified_samples
 
 #: Densities above this are clamped (documented limit): sigma * delta stays finite in float32 for any
@@ -70,6 +70,77 @@ def composite(
         if rgb is not None:
             assert rgb.shape == (*sigma.shape, 3), f"rgb must be {(*sigma.shape, 3)}, got {tuple(rgb.shape)}"
             color = (weights[..., None] * rgb.to(dtype)).sum(dim=-2)
+            if background is not None:
+                color = color + (1.0 - opacity)[:, None] * background.to(color)
+            out["rgb"] = color
+        return out
+
+
+#: Optical depth at which a ray counts as spent in :func:`composite_packed`'s transmittance: what lies behind
+#: it is seen through exp(-100) ~ 4e-44, below float32's smallest normal.
+SPENT_OPTICAL_DEPTH = 100.0
+
+
+def composite_packed(
+    rgb: Tensor | None,
+    sigma: Tensor,
+    t: Tensor,
+    delta: Tensor,
+    ray_index: Tensor,
+    n_rays: int,
+    t_first: Tensor,
+    t_last: Tensor,
+    background: Tensor | None = None,
+) -> dict[str, Tensor]:
+    """:func:`composite` of the samples an occupancy grid kept, packed: the same colour, depth and opacity as
+    compositing every sample with density 0 at the dropped ones, in work proportional to the kept samples.
+
+    Sample k lies on ray ``ray_index[k]`` (non-decreasing: row-major order, as ``nonzero`` gives it) at depth
+    ``t[k]``, its interval ``delta[k]`` (to the next sample of the ray, kept or not, or the last interval).
+    alpha_k = −expm1(−σ_k δ_k); the transmittance exp(−Σ σδ of the ray's earlier samples) from one cumulative
+    sum over all samples in float64, less its value at the ray's first sample; each term capped at
+    :data:`SPENT_OPTICAL_DEPTH` (beyond it the ray behind is black in float32 either way), so the sum stays exact
+    to ~1e-16 of N × 100. Densities are clamped to [0, MAX_DENSITY]; a NaN density raises ``FloatingPointError``.
+    In float32 whatever the enclosing autocast (float64 when sigma or t is).
+
+    Args:
+        rgb: (N, 3) colours, or None; sigma, t, delta: (N,); ray_index: (N,) long in [0, n_rays).
+        t_first, t_last: (n_rays,) each ray's first and last sample depth (kept or not): its depth where it
+            absorbs nothing, and the range its depth is clamped to.
+        background: (3,) or (n_rays, 3), or None (black).
+
+    Returns:
+        dict with ``weights`` (N,), ``opacity`` (n_rays,), ``depth`` (n_rays,) and ``rgb`` (n_rays, 3) when
+        rgb is given.
+    """
+    assert sigma.shape == t.shape == delta.shape == ray_index.shape and sigma.ndim == 1, (
+        f"sigma, t, delta and ray_index must be (N,), got {tuple(sigma.shape)}, {tuple(t.shape)}, "
+        f"{tuple(delta.shape)}, {tuple(ray_index.shape)}")
+    with torch.autocast(device_type=sigma.device.type, enabled=False):
+        dtype = torch.promote_types(torch.promote_types(sigma.dtype, t.dtype), torch.float32)
+        sigma, t, delta = sigma.to(dtype).clamp(0.0, MAX_DENSITY), t.to(dtype), delta.to(dtype).clamp_min(0.0)
+        optical_depth = sigma * delta
+        alpha = -torch.expm1(-optical_depth)
+        spent = optical_depth.clamp(max=SPENT_OPTICAL_DEPTH).double()
+        through = torch.cumsum(spent, dim=0) - spent  # exclusive, over every ray before and this one's earlier
+        counts = torch.bincount(ray_index, minlength=n_rays)
+        first = (torch.cumsum(counts, dim=0) - counts)[ray_index]  # the index of each sample's ray's first sample
+        # index_select, not through[first]: its backward is an index_add, not a slower accumulating index_put
+        before = (through - through.index_select(0, first)).to(dtype)
+        weights = alpha * torch.exp(-before)
+        zeros = torch.zeros(n_rays, dtype=dtype, device=sigma.device)
+        opacity = zeros.index_add(0, ray_index, weights)
+        if not bool(torch.isfinite(opacity).all()):
+            raise FloatingPointError("non-finite density from the field (NaN): cannot composite")
+        t_first, t_last = t_first.to(dtype), t_last.to(dtype)
+        safe = opacity > torch.finfo(opacity.dtype).tiny ** 0.5
+        depth = torch.where(safe, zeros.index_add(0, ray_index, weights * t) / torch.where(safe, opacity, 1.0), t_last)
+        depth = torch.minimum(torch.maximum(depth, t_first), t_last)
+        out = {"weights": weights, "opacity": opacity, "depth": depth}
+        if rgb is not None:
+            assert rgb.shape == (*sigma.shape, 3), f"rgb must be {(*sigma.shape, 3)}, got {tuple(rgb.shape)}"
+            color = torch.zeros(n_rays, 3, dtype=dtype, device=sigma.device).index_add(
+                0, ray_index, weights[:, None] * rgb.to(dtype))
             if background is not None:
                 color = color + (1.0 - opacity)[:, None] * background.to(color)
             out["rgb"] = color
@@ -139,6 +210,41 @@ class RaySamplingConfig:
         out["depth"] = out["depth"] / scale[:, 0].to(out["depth"])
         return out
 
+    def composite_packed(self, packed: PackedSamples, t: Tensor, background: Tensor | None,
+                         length: Tensor | None) -> dict[str, Tensor]:
+        """:func:`composite_packed` of the kept samples ``packed`` of rays sampled at ``t`` (n_rays, n_samples),
+        as :meth:`composite` composites them all (``weights`` packed, (N,))."""
+        last = self.last_interval(t)
+        scale = None if length is None else length.to(t)[:, None]
+        if scale is not None:
+            t, last = t * scale, last * scale[:, 0]
+        last = last.reshape(-1, 1) if isinstance(last, Tensor) else torch.full_like(t[:, :1], last)
+        delta = torch.cat([t[:, 1:] - t[:, :-1], last.to(t)], dim=-1)
+        where = (packed.ray_index, packed.sample_index)
+        out = composite_packed(packed.rgb, packed.sigma, t[where], delta[where], packed.ray_index, t.shape[0],
+                               t[:, 0], t[:, -1], background)
+        if scale is not None:
+            out["depth"] = out["depth"] / scale[:, 0].to(out["depth"])
+        return out
+
+
+def _render_pass(field: torch.nn.Module, points: Tensor, directions: Tensor, t: Tensor, sampling: RaySamplingConfig,
+                 background: Tensor | None, length: Tensor | None, keep: Tensor | None, with_rgb: bool = True,
+                 dense_weights: bool = False) -> tuple[dict[str, Tensor], Tensor]:
+    """One pass: ``field`` at the samples ``points`` (R, S, 3) at depths ``t`` (R, S) that ``keep`` (R, S) marks
+    (None: all), composited. Where the field runs packed (:func:`~nerf_lab.engine.occupancy.packs`) the
+    compositing is too (:func:`composite_packed`), and ``weights`` is (R, S) only when ``dense_weights``.
+    Returns the composite's outputs and the field evaluations () it took."""
+    if not packs(field, keep):
+        rgb, sigma, evaluated = evaluate_field(field, points, directions, keep, with_rgb=with_rgb)
+        return sampling.composite(rgb, sigma, t, background, length), evaluated
+    packed = evaluate_packed(field, points, directions, keep, with_rgb=with_rgb)
+    out = sampling.composite_packed(packed, t, background, length)
+    if dense_weights:
+        out["weights"] = torch.zeros_like(t, dtype=out["weights"].dtype).index_put(
+            (packed.ray_index, packed.sample_index), out["weights"])
+    return out, packed.evaluated
+
 
 def render_rays(
     coarse_field: torch.nn.Module,
@@ -171,11 +277,12 @@ def render_rays(
     ray_o, ray_d, length = sampling.sample_rays(origins, directions)
     t_coarse = sampling.depths(n_rays, sampling.n_coarse, perturb, origins.device)
     points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t_coarse[..., None])
-    rgb, sigma, samples = evaluate_field(coarse_field, points, directions, kept_samples(occupancy, points),
-                                         with_rgb=coarse_rgb or fine_field is None)
-    coarse = sampling.composite(rgb, sigma, t_coarse, background, length)
+    fine_pass = fine_field is not None and sampling.n_fine > 0
+    coarse, samples = _render_pass(coarse_field, points, directions, t_coarse, sampling, background, length,
+                                   kept_samples(occupancy, points), with_rgb=coarse_rgb or fine_field is None,
+                                   dense_weights=fine_pass)
     out = {f"{k}_coarse": v for k, v in coarse.items() if k != "weights"}
-    if fine_field is None or sampling.n_fine == 0:
+    if not fine_pass:
         out.update({k: v for k, v in coarse.items() if k != "weights"})
         out["samples"] = samples
         return out
@@ -183,8 +290,8 @@ def render_rays(
     t_importance = pdf_samples(t_mid, coarse["weights"][:, 1:-1], sampling.n_fine, deterministic=not perturb)
     t_fine = torch.sort(torch.cat([t_coarse, t_importance], dim=-1), dim=-1).values
     points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t_fine[..., None])
-    rgb, sigma, fine_samples = evaluate_field(fine_field, points, directions, kept_samples(occupancy, points))
-    fine = sampling.composite(rgb, sigma, t_fine, background, length)
+    fine, fine_samples = _render_pass(fine_field, points, directions, t_fine, sampling, background, length,
+                                      kept_samples(occupancy, points))
     out.update({k: v for k, v in fine.items() if k != "weights"})
     out["samples"] = samples + fine_samples
     return out
@@ -249,8 +356,8 @@ def _render_skipping_empty(coarse_field, fine_field, origins: Tensor, directions
     ray_o, ray_d, length = sampling.sample_rays(origins, directions)
     t = sampling.depths(origins.shape[0], sampling.n_coarse, False, origins.device)
     points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t[..., None])
-    _, sigma, samples = evaluate_field(coarse_field, points, directions, kept_samples(occupancy, points), with_rgb=False)
-    coarse = sampling.composite(None, sigma, t, None, length)
+    coarse, samples = _render_pass(coarse_field, points, directions, t, sampling, None, length,
+                                   kept_samples(occupancy, points), with_rgb=False)
     opacity, depth = coarse["opacity"].float(), coarse["depth"].float()
     bg = torch.zeros(3, device=origins.device) if background is None else background.to(origins.device).float()
     rgb = (1.0 - opacity)[:, None] * bg

@@ -3,9 +3,9 @@ backward, sampling and packing, rendering (compositing), the optimiser, and the 
 bookkeeping). For :mod:`nerf_lab.tools.bench`.
 
 One step runs under ``torch.profiler`` with the engine's parts labelled (:func:`labelled_phases`: the encodings'
-``forward``, the fields' ``forward``/``forward_packed``/``density``, ``evaluate_field``/``kept_samples``,
-``RaySamplingConfig.composite``, ``render_rays``; the optimiser's step is labelled by torch). Each op's self CPU
-time goes to the innermost label around it; an op of the backward pass (inside autograd's
+``forward``, the fields' ``forward``/``forward_packed``/``density``, ``evaluate_field``/``evaluate_packed``/
+``kept_samples``, ``RaySamplingConfig.composite``/``composite_packed``, ``render_rays``; the optimiser's step is
+labelled by torch). Each op's self CPU time goes to the innermost label around it; an op of the backward pass (inside autograd's
 ``evaluate_function: XBackward``) goes to the backward share of the label around the forward op it differentiates
 (linked by the autograd sequence number). The profiler's own overhead weighs more on small ops, so the shares
 are of profiled time: they say which phase dominates, not its exact microseconds.
@@ -47,8 +47,10 @@ def labelled_phases() -> Iterator[None]:
 
     targets = [(hashgrid.HashEncoding, "forward", "encoding"), (encoding.FrequencyEncoding, "forward", "encoding"),
                (hashgrid, "spherical_harmonics", "encoding"),
-               (volume_rendering, "evaluate_field", "packing"), (volume_rendering, "kept_samples", "packing"),
+               (volume_rendering, "evaluate_field", "packing"), (volume_rendering, "evaluate_packed", "packing"),
+               (volume_rendering, "kept_samples", "packing"),
                (volume_rendering.RaySamplingConfig, "composite", "rendering"),
+               (volume_rendering.RaySamplingConfig, "composite_packed", "rendering"),
                (volume_rendering, "render_rays", "sampling")]
     for cls in (fields.NeRFField, fields.HashGridField, fields.VoxelGridField):
         targets += [(cls, name, "field") for name in ("forward", "forward_packed", "density") if name in vars(cls)]
