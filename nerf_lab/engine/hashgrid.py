@@ -27,6 +27,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nerf_lab.errors import UserInputError
+from nerf_lab.engine.compiling import COMPILE_VARIABLE, compiler_available, warn_eager  # noqa: F401 (re-exported)
 
 #: Instant-NGP's hashing primes, one per dimension (the first is 1 for memory coherence).
 PRIMES = (1, 2654435761, 805459861)
@@ -228,23 +229,6 @@ def hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: list[in
         return features.reshape(n_levels, n_points, n_features).permute(1, 0, 2).reshape(n_points, n_levels * n_features)
 
 
-#: ``NERF_LAB_COMPILE=0`` (or ``false``, ``off``, ``no``) makes ``compile="auto"`` run eagerly: what the test suite
-#: sets, whose processes would each compile afresh on a new machine (minutes in all); ``compile=true`` still compiles.
-COMPILE_VARIABLE = "NERF_LAB_COMPILE"
-
-
-def compiler_available() -> bool:
-    """Whether ``torch.compile`` can build CPU kernels here: a C++ compiler on the PATH (``$CXX``, ``c++``, ``g++``
-    or ``clang++``), unless ``NERF_LAB_COMPILE`` says no. What ``compile="auto"`` decides by; a compile that still
-    fails falls back to eager."""
-    import os
-    import shutil
-
-    if os.environ.get(COMPILE_VARIABLE, "").strip().lower() in ("0", "false", "off", "no"):
-        return False
-    return any(shutil.which(name) for name in (os.environ.get("CXX", ""), "c++", "g++", "clang++") if name)
-
-
 class HashEncoding(nn.Module):
     """Module form of :func:`hash_encode`: the table as one parameter, initialised uniform in ±1e-4 (as
     the paper does). ``compile``: true, false, or ``auto`` (true where :func:`compiler_available`). The table parameter carries ``no_weight_decay = True`` (the paper regularises the
@@ -305,15 +289,6 @@ class _CompiledHashEncode(torch.autograd.Function):
         return None, grad_table, None, None
 
 
-def _warn_eager(err: Exception, part: str) -> None:
-    """The warning, once per layout and part, that a compile failed and the encoding (or ``part`` of it) runs eagerly."""
-    import logging
-
-    first = str(err).splitlines()[0] if str(err) else type(err).__name__
-    what = f" ({part})" if part else ""
-    logging.getLogger(__name__).warning("hash encoding%s: torch.compile failed (%s); running eagerly", what, first)
-
-
 def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
     """:func:`fused_hash_encode` for one level layout through ``torch.compile`` — a function of ``(x, table)``
     whose number of points is dynamic (one compile for every batch size) and whose layout is constant —
@@ -347,7 +322,7 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
             out = compiled_backward_call(idx, weights, grad_features, n_entries)
             backward_of["run"] = compiled_backward_call
         except Exception as err:  # noqa: BLE001 - the eager function is exact
-            _warn_eager(err, "the table's gradient")
+            warn_eager("hash encoding (the table's gradient)", err)
             backward_of["run"] = fused_hash_encode_backward
             out = fused_hash_encode_backward(idx, weights, grad_features, n_entries)
         return out
@@ -371,7 +346,7 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
             out = compiled(x, table)
             _COMPILED[key] = compiled
         except Exception as err:  # noqa: BLE001 - whatever the compiler raises, the eager function is exact
-            _warn_eager(err, "")
+            warn_eager("hash encoding", err)
             _COMPILED[key] = eager
             out = eager(x, table)
         return out

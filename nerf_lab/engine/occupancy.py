@@ -20,6 +20,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
+from nerf_lab.errors import UserInputError
+
 
 def checked_box(aabb: Sequence[float]) -> list[float]:
     """A scene box (x_min, y_min, z_min, x_max, y_max, z_max) as floats; ValueError unless each max > min."""
@@ -43,10 +45,47 @@ def box_coordinates(points: Tensor, aabb: Tensor) -> tuple[Tensor, Tensor]:
     return unit, ((unit >= 0) & (unit <= 1)).all(dim=-1)
 
 
-def kept_samples(occupancy: "OccupancyGrid | None", points: Tensor) -> Tensor | None:
-    """Which samples (R, S, 3) an occupancy grid keeps, (R, S) bool; None (every sample) without a grid or
-    before its first update."""
-    return occupancy.occupied_at(points) if occupancy is not None and occupancy.active else None
+def cell_index(unit: Tensor, resolution: int) -> Tensor:
+    """Flat index in [0, resolution³) of the cell holding each point of box coordinates ``unit`` (..., 3)
+    (clamped for points outside the box): x outermost."""
+    cell = (unit * resolution).long().clamp(0, resolution - 1)
+    return (cell[..., 0] * resolution + cell[..., 1]) * resolution + cell[..., 2]
+
+
+def occupied_along(origins: Tensor, directions: Tensor, t: Tensor, occupied: Tensor, aabb: Tensor,
+                   resolution: int, contracted: bool) -> Tensor:
+    """Whether each sample of rays lies in an occupied cell of a grid over ``aabb``, without keeping the points:
+    one pass over the samples when compiled.
+
+    Args:
+        origins, directions: (R, 3) the rays; t: (R, S) their sample depths.
+        occupied: (resolution³,) bool; aabb: (6,).
+        contracted: the grid holds contracted points (:func:`nerf_lab.engine.sampling.contract`).
+
+    Returns:
+        (R, S) bool: inside the box and in an occupied cell.
+    """
+    from nerf_lab.engine.sampling import contract
+
+    points = origins[:, None, :] + directions[:, None, :] * t[..., None]
+    if contracted:
+        points = contract(points)
+    unit, inside = box_coordinates(points, aabb)
+    return inside & occupied[cell_index(unit, resolution)]
+
+
+_COMPILED_OCCUPIED_ALONG: list = []
+
+
+def _compiled_occupied_along():
+    """:func:`occupied_along` through ``torch.compile`` (every size dynamic, one thread), compiled once per
+    process (eager, with a warning, where that fails)."""
+    if not _COMPILED_OCCUPIED_ALONG:
+        from nerf_lab.engine.compiling import compiled_or_eager
+
+        _COMPILED_OCCUPIED_ALONG.append(compiled_or_eager(occupied_along, "occupancy grid", dynamic=True,
+                                                          options={"cpp.threads": 1}))
+    return _COMPILED_OCCUPIED_ALONG[0]
 
 
 class OccupancyGrid(nn.Module):
@@ -56,11 +95,19 @@ class OccupancyGrid(nn.Module):
     spacing, (far − near) / n_coarse). The grid's state (per-cell values, occupancy, whether it skips yet)
     is in buffers, so it is saved in checkpoints and moves with the module. ``chunk``: points per density
     call in an update (16,384: one hash-grid update's peak RSS rose 118 MB where 65,536 took 395 MB).
+    ``compile`` (true, false or ``auto``: where a C++ compiler is found) tests the samples of rays
+    (:meth:`kept_along`) in one compiled loop: 5 ms -> 1 ms for 1024 rays of 64 samples here.
     """
 
     def __init__(self, aabb: Sequence[float], resolution: int = 64, update_every: int = 16, warmup_steps: int = 256,
-                 decay: float = 0.8, threshold: float = 0.01, step_size: float = 0.1, chunk: int = 16384) -> None:
+                 decay: float = 0.8, threshold: float = 0.01, step_size: float = 0.1, chunk: int = 16384,
+                 compile: bool | str = "auto") -> None:
         super().__init__()
+        from nerf_lab.engine.compiling import compiler_available
+
+        if compile not in (True, False, "auto"):
+            raise UserInputError(f"occupancy grid: compile must be true, false or auto, got {compile!r}")
+        self.compile = compiler_available() if compile == "auto" else bool(compile)
         aabb = checked_box(aabb)
         if resolution < 1 or update_every < 1 or warmup_steps < 0 or not 0 < decay <= 1 or threshold <= 0 or step_size <= 0:
             raise ValueError("occupancy grid: need resolution >= 1, update_every >= 1, warmup_steps >= 0, "
@@ -92,14 +139,20 @@ class OccupancyGrid(nn.Module):
             index (...) long in [0, resolution³) (clamped for points outside); inside (...) bool.
         """
         unit, inside = box_coordinates(points, self.aabb)
-        cell = (unit * self.resolution).long().clamp(0, self.resolution - 1)
-        index = (cell[..., 0] * self.resolution + cell[..., 1]) * self.resolution + cell[..., 2]
-        return index, inside
+        return cell_index(unit, self.resolution), inside
 
     def occupied_at(self, points: Tensor) -> Tensor:
         """(..., 3) points -> (...) bool: inside the box and in an occupied cell."""
         index, inside = self.cell_of(points)
         return inside & self.occupied[index]
+
+    def kept_along(self, origins: Tensor, directions: Tensor, t: Tensor, contracted: bool = False) -> Tensor | None:
+        """Which samples at depths ``t`` (R, S) along rays (R, 3) the grid keeps, (R, S) bool (:func:`occupied_along`,
+        compiled where ``compile``); None (every sample) before the grid's first update."""
+        if not self.active:
+            return None
+        along = _compiled_occupied_along() if self.compile else occupied_along
+        return along(origins, directions, t, self.occupied, self.aabb, self.resolution, contracted)
 
     def cell_points(self, cells: Tensor, generator: torch.Generator | None = None) -> Tensor:
         """One uniformly random point in each of ``cells`` (K,) flat indices -> (K, 3)."""
@@ -177,27 +230,29 @@ def packs(field: nn.Module, keep: Tensor | None) -> bool:
     return keep is not None and hasattr(field, "forward_packed")
 
 
-def evaluate_packed(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor,
-                    with_rgb: bool = True) -> PackedSamples:
+def evaluate_packed(field: nn.Module, points: Tensor | Callable[[Tensor, Tensor], Tensor], directions: Tensor,
+                    keep: Tensor, with_rgb: bool = True) -> PackedSamples:
     """Evaluate a field with ``forward_packed(points (N, 3), directions (R, 3), ray_index (N,))`` at the samples
     ``keep`` marks, packed. Differentiable in the field's parameters; when nothing is kept the field still runs
     on one sample, scaled by 0, so that the loss stays connected to the parameters (a backward, and a DDP
     all-reduce, need that).
 
     Args:
-        points: (R, S, 3); directions: (R, 3); keep: (R, S) bool.
+        points: (R, S, 3), or a function of (ray_index, sample_index) (M,) -> the samples' points (M, 3) (the
+            points of the kept samples only, never all of them).
+        directions: (R, 3); keep: (R, S) bool.
         with_rgb: also the colour (else only the density, and rgb is None).
     """
     ray_index, sample_index = keep.nonzero(as_tuple=True)
     scale = 1.0
     if ray_index.numel() == 0:
-        ray_index = sample_index = torch.zeros(1, dtype=torch.long, device=points.device)
+        ray_index = sample_index = torch.zeros(1, dtype=torch.long, device=keep.device)
         scale = 0.0
     n_kept = ray_index.numel()
     padding = bucket_size(n_kept) - n_kept  # the field runs on a size it has seen before: see bucket_size
     run_rays = torch.cat([ray_index, ray_index[:1].expand(padding)]) if padding else ray_index
     run_samples = torch.cat([sample_index, sample_index[:1].expand(padding)]) if padding else sample_index
-    packed = points[run_rays, run_samples]  # (N + padding, 3)
+    packed = points(run_rays, run_samples) if callable(points) else points[run_rays, run_samples]  # (N + padding, 3)
     if with_rgb:
         rgb, sigma = field.forward_packed(packed, directions, run_rays)
         rgb, sigma = rgb[:n_kept], sigma[:n_kept]

@@ -8,7 +8,7 @@ import torch
 from torch import Tensor
 
 from nerf_lab.engine.cameras import NDCCamera
-from nerf_lab.engine.occupancy import PackedSamples, evaluate_field, evaluate_packed, kept_samples, packs
+from nerf_lab.engine.occupancy import PackedSamples, evaluate_field, evaluate_packed, packs
 from nerf_lab.engine.sampling import contract, lin_disp_samples, midpoints, pdf_samples, stratified_samples
 
 #: Densities above this are clamped (documented limit): sigma * delta stays finite in float32 for any
@@ -228,16 +228,26 @@ class RaySamplingConfig:
         return out
 
 
-def _render_pass(field: torch.nn.Module, points: Tensor, directions: Tensor, t: Tensor, sampling: RaySamplingConfig,
-                 background: Tensor | None, length: Tensor | None, keep: Tensor | None, with_rgb: bool = True,
+def _render_pass(field: torch.nn.Module, ray_o: Tensor, ray_d: Tensor, t: Tensor, directions: Tensor,
+                 sampling: RaySamplingConfig, background: Tensor | None, length: Tensor | None,
+                 occupancy: torch.nn.Module | None, with_rgb: bool = True,
                  dense_weights: bool = False) -> tuple[dict[str, Tensor], Tensor]:
-    """One pass: ``field`` at the samples ``points`` (R, S, 3) at depths ``t`` (R, S) that ``keep`` (R, S) marks
-    (None: all), composited. Where the field runs packed (:func:`~nerf_lab.engine.occupancy.packs`) the
-    compositing is too (:func:`composite_packed`), and ``weights`` is (R, S) only when ``dense_weights``.
-    Returns the composite's outputs and the field evaluations () it took."""
+    """One pass: ``field`` at depths ``t`` (R, S) along the sampled rays ``ray_o``, ``ray_d`` (R, 3) (world or
+    NDC; ``directions`` (R, 3) the view directions), composited; samples in an occupancy grid's empty cells
+    dropped. Where the field runs packed (:func:`~nerf_lab.engine.occupancy.packs`) only the kept samples'
+    points are made, and the compositing is packed too (:func:`composite_packed`; ``weights`` is (R, S) only
+    when ``dense_weights``). Returns the composite's outputs and the field evaluations () it took."""
+    keep = None
+    if occupancy is not None and occupancy.active:
+        keep = occupancy.kept_along(ray_o, ray_d, t, contracted=sampling.contract)
     if not packs(field, keep):
+        points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t[..., None])
         rgb, sigma, evaluated = evaluate_field(field, points, directions, keep, with_rgb=with_rgb)
         return sampling.composite(rgb, sigma, t, background, length), evaluated
+
+    def points(rays: Tensor, samples: Tensor) -> Tensor:
+        return sampling.field_points(ray_o[rays] + ray_d[rays] * t[rays, samples][:, None])
+
     packed = evaluate_packed(field, points, directions, keep, with_rgb=with_rgb)
     out = sampling.composite_packed(packed, t, background, length)
     if dense_weights:
@@ -276,11 +286,9 @@ def render_rays(
     n_rays = origins.shape[0]
     ray_o, ray_d, length = sampling.sample_rays(origins, directions)
     t_coarse = sampling.depths(n_rays, sampling.n_coarse, perturb, origins.device)
-    points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t_coarse[..., None])
     fine_pass = fine_field is not None and sampling.n_fine > 0
-    coarse, samples = _render_pass(coarse_field, points, directions, t_coarse, sampling, background, length,
-                                   kept_samples(occupancy, points), with_rgb=coarse_rgb or fine_field is None,
-                                   dense_weights=fine_pass)
+    coarse, samples = _render_pass(coarse_field, ray_o, ray_d, t_coarse, directions, sampling, background, length,
+                                   occupancy, with_rgb=coarse_rgb or fine_field is None, dense_weights=fine_pass)
     out = {f"{k}_coarse": v for k, v in coarse.items() if k != "weights"}
     if not fine_pass:
         out.update({k: v for k, v in coarse.items() if k != "weights"})
@@ -289,9 +297,8 @@ def render_rays(
     t_mid = midpoints(t_coarse)
     t_importance = pdf_samples(t_mid, coarse["weights"][:, 1:-1], sampling.n_fine, deterministic=not perturb)
     t_fine = torch.sort(torch.cat([t_coarse, t_importance], dim=-1), dim=-1).values
-    points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t_fine[..., None])
-    fine, fine_samples = _render_pass(fine_field, points, directions, t_fine, sampling, background, length,
-                                      kept_samples(occupancy, points))
+    fine, fine_samples = _render_pass(fine_field, ray_o, ray_d, t_fine, directions, sampling, background, length,
+                                      occupancy)
     out.update({k: v for k, v in fine.items() if k != "weights"})
     out["samples"] = samples + fine_samples
     return out
@@ -355,9 +362,8 @@ def _render_skipping_empty(coarse_field, fine_field, origins: Tensor, directions
     ``samples`` ()."""
     ray_o, ray_d, length = sampling.sample_rays(origins, directions)
     t = sampling.depths(origins.shape[0], sampling.n_coarse, False, origins.device)
-    points = sampling.field_points(ray_o[:, None, :] + ray_d[:, None, :] * t[..., None])
-    coarse, samples = _render_pass(coarse_field, points, directions, t, sampling, None, length,
-                                   kept_samples(occupancy, points), with_rgb=False)
+    coarse, samples = _render_pass(coarse_field, ray_o, ray_d, t, directions, sampling, None, length, occupancy,
+                                   with_rgb=False)
     opacity, depth = coarse["opacity"].float(), coarse["depth"].float()
     bg = torch.zeros(3, device=origins.device) if background is None else background.to(origins.device).float()
     rgb = (1.0 - opacity)[:, None] * bg

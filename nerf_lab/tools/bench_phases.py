@@ -4,7 +4,7 @@ bookkeeping). For :mod:`nerf_lab.tools.bench`.
 
 One step runs under ``torch.profiler`` with the engine's parts labelled (:func:`labelled_phases`: the encodings'
 ``forward``, the fields' ``forward``/``forward_packed``/``density``, ``evaluate_field``/``evaluate_packed``/
-``kept_samples``, ``RaySamplingConfig.composite``/``composite_packed``, ``render_rays``; the optimiser's step is
+``OccupancyGrid.kept_along``, ``RaySamplingConfig.composite``/``composite_packed``, ``render_rays``; the optimiser's step is
 labelled by torch). Each op's self CPU time goes to the innermost label around it; an op of the backward pass (inside autograd's
 ``evaluate_function: XBackward``) goes to the backward share of the label around the forward op it differentiates
 (linked by the autograd sequence number). The profiler's own overhead weighs more on small ops, so the shares
@@ -43,12 +43,12 @@ def _labelled(function: Callable, label: str) -> Callable:
 def labelled_phases() -> Iterator[None]:
     """Within it, the engine's parts run inside ``torch.profiler`` labels (``nerf_lab::encoding``, ``::field``,
     ``::packing``, ``::rendering``, ``::sampling``); outside it, as they were."""
-    from nerf_lab.engine import encoding, fields, hashgrid, volume_rendering
+    from nerf_lab.engine import encoding, fields, hashgrid, occupancy, volume_rendering
 
     targets = [(hashgrid.HashEncoding, "forward", "encoding"), (encoding.FrequencyEncoding, "forward", "encoding"),
                (hashgrid, "spherical_harmonics", "encoding"),
                (volume_rendering, "evaluate_field", "packing"), (volume_rendering, "evaluate_packed", "packing"),
-               (volume_rendering, "kept_samples", "packing"),
+               (occupancy.OccupancyGrid, "kept_along", "packing"),
                (volume_rendering.RaySamplingConfig, "composite", "rendering"),
                (volume_rendering.RaySamplingConfig, "composite_packed", "rendering"),
                (volume_rendering, "render_rays", "sampling")]
