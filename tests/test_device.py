@@ -47,6 +47,10 @@ def test_render_chunks_follow_the_device(monkeypatch):
     assert render_chunk_for(torch.device("cpu"), 192) == 320  # the paper's 64 + 128
     assert render_chunk_for(torch.device("cpu"), 10_000) == 64
     assert render_chunk_for(torch.device("cpu"), 64, 333) == 333  # a number is kept
+    # with an occupancy grid a chunk's dense part is only depths and a mask: 8x the samples, at most 8192 rays
+    assert render_chunk_for(torch.device("cpu"), 64, skipping=True) == 8192
+    assert render_chunk_for(torch.device("cpu"), 192, skipping=True) == 2688
+    assert render_chunk_for(torch.device("cpu"), 64, 333, skipping=True) == 333
     fake_gpu(monkeypatch, bf16=True, free_gib=40.0)
     big = render_chunk_for(torch.device("cuda", 0), 192)
     expected = int(0.25 * 40 * 2**30 // (192 * device.RENDER_BYTES_PER_SAMPLE)) // 1024 * 1024

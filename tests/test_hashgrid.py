@@ -258,7 +258,7 @@ def test_an_encoding_that_does_not_compile_warns_once_and_runs_eagerly(monkeypat
     torch.manual_seed(2)
     enc = HashEncoding(n_levels=3, n_features=2, log2_table_size=9, base_resolution=4, max_resolution=40, compile=True)
     x = torch.rand(50, 3)
-    with caplog.at_level(logging.WARNING, logger="nerf_lab.engine.hashgrid"):
+    with caplog.at_level(logging.WARNING, logger="nerf_lab.engine.compiling"):
         first, second = enc(x), enc(x)
     warnings = [r.getMessage() for r in caplog.records if "torch.compile failed" in r.getMessage()]
     assert warnings == ["hash encoding: torch.compile failed (no working C++ compiler found); running eagerly"]
@@ -282,3 +282,57 @@ def test_nerf_lab_compile_0_turns_auto_off_and_a_compiler_turns_it_on(monkeypatc
     assert hashgrid.compiler_available() is True
     monkeypatch.setattr("shutil.which", lambda name: None)
     assert hashgrid.compiler_available() is False
+
+
+def test_a_table_gradient_that_does_not_compile_warns_once_and_runs_eagerly(monkeypatch, caplog):
+    """The compiled encoding's forward and its table gradient compile apart (different threads): where only the
+    gradient's compile fails, the backward warns once and gives the eager gradient."""
+    import logging
+
+    from nerf_lab.engine import hashgrid
+
+    real_compile = torch.compile
+
+    def compile_all_but_the_gradient(function, **options):
+        if function is hashgrid.fused_hash_encode_backward:
+            def broken(*args):
+                raise RuntimeError("scatter kernel failed")
+            return broken
+        return real_compile(function, **options)
+
+    monkeypatch.setattr(torch, "compile", compile_all_but_the_gradient)
+    monkeypatch.setattr(hashgrid, "_COMPILED", {})
+    torch.manual_seed(4)
+    enc = HashEncoding(n_levels=3, n_features=2, log2_table_size=9, base_resolution=4, max_resolution=41, compile=True)
+    table = enc.table.detach().clone().requires_grad_()
+    x = torch.rand(60, 3)
+    weights = torch.randn(60, enc.out_dim)
+    (reference,) = torch.autograd.grad((hash_encode(x, table, enc.resolutions, enc.sizes) * weights).sum(), table)
+    with caplog.at_level(logging.WARNING, logger="nerf_lab.engine.compiling"):
+        for _ in range(2):
+            enc.table.grad = None
+            (enc(x) * weights).sum().backward()
+            torch.testing.assert_close(enc.table.grad, reference, rtol=1e-5, atol=1e-6)
+    warnings = [r.getMessage() for r in caplog.records if "torch.compile failed" in r.getMessage()]
+    assert warnings == ["hash encoding (the table's gradient): torch.compile failed (scatter kernel failed); "
+                        "running eagerly"]
+
+
+def test_the_table_gradient_from_saved_corners_equals_autograd_s():
+    """fused_hash_encode_backward (the compiled encoding's backward, eagerly) against autograd through
+    fused_hash_encode, on dense and hashed levels."""
+    from nerf_lab.engine.hashgrid import fused_corners, fused_hash_encode_backward, fused_hash_encode_with_corners
+
+    torch.manual_seed(5)
+    enc = HashEncoding(n_levels=5, n_features=3, log2_table_size=10, base_resolution=4, max_resolution=96)
+    table = enc.table.detach().normal_().requires_grad_()
+    x = torch.rand(200, 3)
+    grad_features = torch.randn(200, enc.out_dim)
+    (expected,) = torch.autograd.grad((fused_hash_encode(x, table, enc.resolutions, enc.sizes) * grad_features).sum(),
+                                      table)
+    features, idx, weights = fused_hash_encode_with_corners(x, table.detach(), enc.resolutions, enc.sizes)
+    torch.testing.assert_close(features, fused_hash_encode(x, table.detach(), enc.resolutions, enc.sizes))
+    reference_idx, reference_weights = fused_corners(x, enc.resolutions, enc.sizes)
+    assert torch.equal(idx, reference_idx) and torch.equal(weights, reference_weights)
+    got = fused_hash_encode_backward(idx, weights, grad_features, table.shape[0])
+    torch.testing.assert_close(got, expected, rtol=1e-5, atol=1e-6)

@@ -291,3 +291,73 @@ def test_rendering_packed_equals_rendering_every_sample_masked(fine, ndc):
     for a, b in zip(*grads):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
     assert int(packed["samples"]) < int(dense["samples"])
+
+
+@pytest.mark.parametrize("contracted", [False, True])
+def test_the_compiled_test_of_rays_samples_equals_the_grid_s_own(contracted):
+    """OccupancyGrid.kept_along compiled (one loop over the samples, no points kept) against occupied_at on the
+    points themselves, world and contracted."""
+    from nerf_lab.engine.sampling import contract
+
+    grid = trained_grid(16)
+    eager_grid = trained_grid(16)
+    grid.compile, eager_grid.compile = True, False
+    torch.manual_seed(6)
+    origins = torch.randn(37, 3) * 0.3 + torch.tensor([0.0, 0.0, 2.5])
+    directions = torch.nn.functional.normalize(torch.randn(37, 3) * 0.3 + torch.tensor([0.0, 0.0, -1.0]), dim=-1)
+    for n_samples in (24, 9):  # a second shape reuses the (dynamic) compiled loop
+        t = torch.sort(1.0 + 4.0 * torch.rand(37, n_samples), dim=-1).values
+        points = origins[:, None] + directions[:, None] * t[..., None]
+        expected = grid.occupied_at(contract(points) if contracted else points)
+        assert expected.any() and not expected.all()
+        assert torch.equal(grid.kept_along(origins, directions, t, contracted=contracted), expected)
+        assert torch.equal(eager_grid.kept_along(origins, directions, t, contracted=contracted), expected)
+
+
+def test_a_grid_before_its_first_update_keeps_every_sample_and_bad_compile_values_are_refused():
+    grid = OccupancyGrid(aabb=(-1, -1, -1, 1, 1, 1), resolution=8)
+    assert grid.kept_along(torch.zeros(2, 3), torch.ones(2, 3), torch.rand(2, 4)) is None
+    with pytest.raises(ValueError, match="compile true, false or auto; got .*'sometimes'"):
+        OccupancyGrid(aabb=(-1, -1, -1, 1, 1, 1), compile="sometimes")
+
+
+def test_compiled_or_eager_warns_once_and_gives_the_eager_values(monkeypatch, caplog):
+    import logging
+
+    from nerf_lab.engine.compiling import compiled_or_eager
+
+    def broken_compile(function, **options):
+        def compiled(*args):
+            raise RuntimeError("no C++ compiler\nmore")
+        return compiled
+
+    monkeypatch.setattr(torch, "compile", broken_compile)
+    double = compiled_or_eager(lambda x: 2 * x, "doubling")
+    with caplog.at_level(logging.WARNING, logger="nerf_lab.engine.compiling"):
+        assert [float(double(torch.tensor(v))) for v in (1.0, 3.0)] == [2.0, 6.0]
+    assert [r.getMessage() for r in caplog.records] == ["doubling: torch.compile failed (no C++ compiler); running eagerly"]
+
+
+def test_a_render_runs_the_field_on_bounded_pieces_with_the_same_result(monkeypatch):
+    """Without grad a packed evaluation runs the field on at most PACKED_RENDER_SAMPLES samples at a time (a
+    render's memory stays bounded whatever its rays keep): the same outputs as one run."""
+    from nerf_lab.engine import occupancy
+    from nerf_lab.engine.fields import NeRFField
+    from nerf_lab.engine.occupancy import evaluate_packed
+
+    torch.manual_seed(8)
+    field = NeRFField(depth=2, width=32, skips=[], pos_freqs=4, dir_freqs=2, use_viewdirs=True)
+    points, directions = torch.rand(50, 20, 3) - 0.5, torch.nn.functional.normalize(torch.randn(50, 3), dim=-1)
+    keep = torch.rand(50, 20) < 0.6
+    with torch.no_grad():
+        whole = evaluate_packed(field, points, directions, keep)
+        sizes = []
+        forward_packed = field.forward_packed
+        field.forward_packed = lambda p, d, r: (sizes.append(p.shape[0]), forward_packed(p, d, r))[1]
+        monkeypatch.setattr(occupancy, "PACKED_RENDER_SAMPLES", 128)
+        pieces = evaluate_packed(field, points, directions, keep)
+    n = int(keep.sum())
+    assert len(sizes) == -(-n // 128) and max(sizes) == 128  # 128 at a time, the last piece padded to its bucket
+    torch.testing.assert_close(pieces.rgb, whole.rgb, rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(pieces.sigma, whole.sigma, rtol=1e-5, atol=1e-6)
+    assert torch.equal(pieces.ray_index, whole.ray_index) and int(pieces.evaluated) == n

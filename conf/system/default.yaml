@@ -47,6 +47,8 @@ model:
     # 0.8 lets a cell the field has emptied drop within ~5 updates (80 steps), not ~21 (336 steps)
     decay: 0.8
     threshold: 0.01
+    # test every sample of a batch's rays in one compiled loop where a C++ compiler is found (5x faster here)
+    compile: auto
 optimizer: ${optimizer}
 scheduler: ${scheduler}
 micro_batch: ${model.micro_batch}

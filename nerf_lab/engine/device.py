@@ -15,6 +15,11 @@ CPU_RENDER_CHUNK = 1024  # rays: renders as fast as 4096 on the CPU at under hal
 #: samples per ray renders fewer rays a chunk (the paper's 64 + 128: 320), which held its test pass on mic at 100x100
 #: from 1,384 to 935 MB peak RSS (docs/performance.md: memory)
 CPU_RENDER_SAMPLES = 65536
+#: rays per CPU render chunk where an occupancy grid skips empty space: what a chunk holds for all its samples is
+#: only their depths and which the grid keeps (the field runs on the kept ones, at most ``PACKED_RENDER_SAMPLES``
+#: at a time: ``nerf_lab.engine.occupancy``); 8192 rays of 64 samples rendered the hash grid 1.7x faster than 1024
+#: (docs/performance.md: the hash grid's step, third round)
+CPU_SKIPPING_RENDER_RAYS = 8192
 
 
 @functools.cache
@@ -36,14 +41,17 @@ def auto_precision(accelerator: str = "auto") -> str:
     return "bf16-mixed" if torch.cuda.is_bf16_supported() else "16-mixed"
 
 
-def render_chunk_for(device: torch.device, samples_per_ray: int, requested: int | str = "auto") -> int:
+def render_chunk_for(device: torch.device, samples_per_ray: int, requested: int | str = "auto",
+                     skipping: bool = False) -> int:
     """Rays per render chunk: ``requested`` when it is a number; for ``auto``, on the CPU 1024 or as many as hold
-    ``CPU_RENDER_SAMPLES`` samples where that is fewer (a multiple of 64, at least 64), and on a GPU as many as a
-    quarter of its free memory holds (a multiple of 1024, at most 65536)."""
+    ``CPU_RENDER_SAMPLES`` samples where that is fewer (a multiple of 64, at least 64) — with an occupancy grid
+    (``skipping``) ``CPU_SKIPPING_RENDER_RAYS`` or as many as hold 8 × ``CPU_RENDER_SAMPLES`` samples — and on a
+    GPU as many as a quarter of its free memory holds (a multiple of 1024, at most 65536)."""
     if requested != "auto":
         return int(requested)
     if device.type != "cuda":
-        return min(CPU_RENDER_CHUNK, max(64, CPU_RENDER_SAMPLES // max(1, samples_per_ray) // 64 * 64))
+        most, samples = (CPU_SKIPPING_RENDER_RAYS, 8 * CPU_RENDER_SAMPLES) if skipping else (CPU_RENDER_CHUNK, CPU_RENDER_SAMPLES)
+        return min(most, max(64, samples // max(1, samples_per_ray) // 64 * 64))
     free, _ = torch.cuda.mem_get_info(device)
     rays = int(0.25 * free // (max(1, samples_per_ray) * RENDER_BYTES_PER_SAMPLE))
     return max(CPU_RENDER_CHUNK, min(65536, rays // 1024 * 1024))

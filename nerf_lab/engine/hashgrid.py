@@ -14,8 +14,10 @@ indexing) is not offered eagerly: its backward, ``index_put_`` with accumulation
 ``index_add_`` here. ``compile=True`` (``auto`` in ``model=hashgrid``: on wherever it compiles) runs
 :func:`fused_hash_encode` through ``torch.compile``: one loop per point and level computes the corners, gathers
 and weights them, and its backward adds into the table in one more (docs/performance.md: the hash grid's step,
-second round). Its kernels run on one thread (Inductor's ``cpp.threads=1``): with two OpenMP threads the
-generated gather ran 20× slower than with one on a 2-core CPU.
+second and third rounds). The two compile apart (:class:`_CompiledHashEncode`): the gather on every intra-op
+thread, the scatter into the table on one (Inductor's ``cpp.threads=1``): with two OpenMP threads adding into
+shared entries the generated scatter ran 13× slower than with one on a 2-core AMD EPYC, where the gather ran
+2.4× faster.
 """
 
 from __future__ import annotations

@@ -20,8 +20,6 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
-from nerf_lab.errors import UserInputError
-
 
 def checked_box(aabb: Sequence[float]) -> list[float]:
     """A scene box (x_min, y_min, z_min, x_max, y_max, z_max) as floats; ValueError unless each max > min."""
@@ -105,14 +103,13 @@ class OccupancyGrid(nn.Module):
         super().__init__()
         from nerf_lab.engine.compiling import compiler_available
 
-        if compile not in (True, False, "auto"):
-            raise UserInputError(f"occupancy grid: compile must be true, false or auto, got {compile!r}")
-        self.compile = compiler_available() if compile == "auto" else bool(compile)
         aabb = checked_box(aabb)
-        if resolution < 1 or update_every < 1 or warmup_steps < 0 or not 0 < decay <= 1 or threshold <= 0 or step_size <= 0:
+        if (resolution < 1 or update_every < 1 or warmup_steps < 0 or not 0 < decay <= 1 or threshold <= 0
+                or step_size <= 0 or compile not in (True, False, "auto")):
             raise ValueError("occupancy grid: need resolution >= 1, update_every >= 1, warmup_steps >= 0, "
-                             f"0 < decay <= 1, threshold > 0, step_size > 0; got {resolution}, {update_every}, "
-                             f"{warmup_steps}, {decay}, {threshold}, {step_size}")
+                             f"0 < decay <= 1, threshold > 0, step_size > 0, compile true, false or auto; got "
+                             f"{resolution}, {update_every}, {warmup_steps}, {decay}, {threshold}, {step_size}, {compile!r}")
+        self.compile = compiler_available() if compile == "auto" else bool(compile)
         self.resolution, self.update_every, self.warmup_steps = int(resolution), int(update_every), int(warmup_steps)
         self.decay, self.threshold, self.step_size, self.chunk = float(decay), float(threshold), float(step_size), int(chunk)
         self.register_buffer("aabb", torch.tensor(aabb, dtype=torch.float32))
@@ -210,6 +207,11 @@ def bucket_size(n: int, steps_per_octave: int = 8) -> int:
     return -(-n // step) * step
 
 
+#: the most samples a field runs on at once in a packed evaluation without grad (a render's): 1024 rays of 64
+#: samples' worth (``nerf_lab.engine.device.CPU_RENDER_SAMPLES``), a chunk's rays however many they keep
+PACKED_RENDER_SAMPLES = 65536
+
+
 class PackedSamples(NamedTuple):
     """A field evaluated at the kept samples of (R, S) rays, packed in row-major order (sorted by ray).
 
@@ -249,18 +251,31 @@ def evaluate_packed(field: nn.Module, points: Tensor | Callable[[Tensor, Tensor]
         ray_index = sample_index = torch.zeros(1, dtype=torch.long, device=keep.device)
         scale = 0.0
     n_kept = ray_index.numel()
-    padding = bucket_size(n_kept) - n_kept  # the field runs on a size it has seen before: see bucket_size
-    run_rays = torch.cat([ray_index, ray_index[:1].expand(padding)]) if padding else ray_index
-    run_samples = torch.cat([sample_index, sample_index[:1].expand(padding)]) if padding else sample_index
-    packed = points(run_rays, run_samples) if callable(points) else points[run_rays, run_samples]  # (N + padding, 3)
-    if with_rgb:
-        rgb, sigma = field.forward_packed(packed, directions, run_rays)
-        rgb, sigma = rgb[:n_kept], sigma[:n_kept]
-    else:
-        rgb, sigma = None, field.density(packed)[:n_kept]
+    # without grad (a render) the field runs on at most PACKED_RENDER_SAMPLES at a time: memory stays bounded
+    # whatever a chunk's rays keep
+    step = n_kept if torch.is_grad_enabled() else PACKED_RENDER_SAMPLES
+    parts = [_field_at(field, points, directions, ray_index[start : start + step], sample_index[start : start + step],
+                       with_rgb) for start in range(0, n_kept, step)]
+    rgb = torch.cat([p[0] for p in parts]) if with_rgb else None
+    sigma = torch.cat([p[1] for p in parts])
     if scale == 0.0:
         sigma, rgb = sigma * scale, None if rgb is None else rgb * scale
     return PackedSamples(ray_index, sample_index, rgb, sigma, torch.tensor(0 if scale == 0.0 else n_kept))
+
+
+def _field_at(field: nn.Module, points: Tensor | Callable[[Tensor, Tensor], Tensor], directions: Tensor,
+              ray_index: Tensor, sample_index: Tensor, with_rgb: bool) -> tuple[Tensor | None, Tensor]:
+    """The field at the samples (ray_index, sample_index) (M,): rgb (M, 3) or None, sigma (M,); run padded to
+    :func:`bucket_size` (a size it has seen before)."""
+    n = ray_index.numel()
+    padding = bucket_size(n) - n
+    run_rays = torch.cat([ray_index, ray_index[:1].expand(padding)]) if padding else ray_index
+    run_samples = torch.cat([sample_index, sample_index[:1].expand(padding)]) if padding else sample_index
+    packed = points(run_rays, run_samples) if callable(points) else points[run_rays, run_samples]  # (M + padding, 3)
+    if with_rgb:
+        rgb, sigma = field.forward_packed(packed, directions, run_rays)
+        return rgb[:n], sigma[:n]
+    return None, field.density(packed)[:n]
 
 
 def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor | None,

@@ -48,12 +48,13 @@ def labelled_phases() -> Iterator[None]:
     targets = [(hashgrid.HashEncoding, "forward", "encoding"), (encoding.FrequencyEncoding, "forward", "encoding"),
                (hashgrid, "spherical_harmonics", "encoding"),
                (volume_rendering, "evaluate_field", "packing"), (volume_rendering, "evaluate_packed", "packing"),
-               (occupancy.OccupancyGrid, "kept_along", "packing"),
+               (occupancy.OccupancyGrid, "kept_along", "packing"), (volume_rendering, "kept_samples", "packing"),
                (volume_rendering.RaySamplingConfig, "composite", "rendering"),
                (volume_rendering.RaySamplingConfig, "composite_packed", "rendering"),
                (volume_rendering, "render_rays", "sampling")]
     for cls in (fields.NeRFField, fields.HashGridField, fields.VoxelGridField):
         targets += [(cls, name, "field") for name in ("forward", "forward_packed", "density") if name in vars(cls)]
+    targets = [(owner, name, label) for owner, name, label in targets if hasattr(owner, name)]  # (an older engine)
     saved = [(owner, name, getattr(owner, name)) for owner, name, _ in targets]
     try:
         for owner, name, label in targets:

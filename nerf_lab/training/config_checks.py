@@ -272,6 +272,9 @@ def _check_model(problems: _Problems) -> None:
             problems.check(f"system.model.occupancy_grid.{key}", _whole_at_least(1))
         problems.check("system.model.occupancy_grid.decay", lambda v: None if _is_number(v) and 0 < v <= 1 else "in (0, 1]")
         problems.check("system.model.occupancy_grid.threshold", _positive_number)
+        if OmegaConf.select(cfg, "system.model.occupancy_grid.compile") is not None:
+            problems.check("system.model.occupancy_grid.compile",
+                           lambda v: None if v is True or v is False or v == "auto" else "true, false or auto")
     if OmegaConf.select(cfg, "system.model.render_chunk") != "auto":
         problems.check("system.model.render_chunk", _whole_at_least(1))
     problems.check("optimizer.lr", _positive_number)
