@@ -41,6 +41,7 @@ def test_matmul_share_counts_gemm_time_only():
     assert bench.matmul_share_of_step(lambda: linear_relu(a, layer, fused=True)) > 0.3  # the fused kernel counts
 
 
+@pytest.mark.slow  # a bench run in both precisions (15 s on a 2-core AMD EPYC)
 def test_markdown_lists_every_row(tmp_path, monkeypatch):
     monkeypatch.setitem(bench.CASES, "tiny", tiny_case())
     report = bench.run(["tiny"], steps=1, full=False, out=tmp_path, precisions=["fp32", "bf16"])

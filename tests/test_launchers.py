@@ -111,6 +111,7 @@ def test_the_slurm_preset_is_what_sbatch_gets(tmp_path, monkeypatch):
     assert job_threads("auto", cfg.hydra.launcher, in_multirun=True, cores=64) == 8  # each task's threads
 
 
+@pytest.mark.slow  # a joblib sweep of two jobs and a plain run (28 s on a 2-core AMD EPYC)
 def test_joblib_jobs_share_the_cores_and_a_plain_run_keeps_them(tmp_path, scene_cache):
     cores = usable_cores()
     # a shell that exports the core count to OpenMP / MKL (a cluster profile, bench_collapse) would hand

@@ -166,7 +166,8 @@ LONG_TINY = [*TINY, "trainer.max_steps=100000", "trainer.val_check_interval=1000
              "callbacks.model_checkpoint.every_n_train_steps=3", "system.turntable_frames=0"]
 
 
-@pytest.mark.parametrize(("sent", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 1)])
+@pytest.mark.parametrize(("sent", "status"), [(signal.SIGTERM, 143),
+                                              pytest.param(signal.SIGINT, 1, marks=pytest.mark.slow)])  # 15 s each
 def test_a_signal_saves_a_checkpoint_and_the_run_resumes_from_it(tmp_path, scene_cache, sent, status):
     first = tmp_path / "first"
     proc = run_cli([*LONG_TINY, f"hydra.run.dir={first}"], scene_cache)

@@ -270,8 +270,14 @@ def test_the_lr_decay_follows_a_time_budget():
     assert steps_only.get_last_lr()[0] == pytest.approx(1.0)  # no budget: the clock is ignored
 
 
-@pytest.mark.parametrize("experiment", sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml")
-                                               if p.stem != "distillation"))  # tests/test_distill.py sweeps that one
+#: the sweeps the default run keeps (the rest are slow: 9-31 s each on a 2-core AMD EPYC, 85 s in all)
+DEFAULT_RUN_SWEEPS = {"quick", "frontier"}
+
+
+@pytest.mark.parametrize("experiment", [
+    pytest.param(name, marks=() if name in DEFAULT_RUN_SWEEPS else pytest.mark.slow)
+    for name in sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml"))
+    if name != "distillation"])  # tests/test_distill.py sweeps that one
 def test_every_experiment_sweeps_end_to_end(experiment, tmp_path, scene_cache):
     """``python train.py -m experiment=<name> debug=fast``, shrunk: every job of the sweep ends ok."""
     done = run_cli(["train.py", "-m", f"experiment={experiment}", "debug=fast", "model.n_coarse=8", "model.n_fine=8",

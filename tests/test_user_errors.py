@@ -56,7 +56,7 @@ CASES = [
     Case("max_skipped_in_row", ["train.py", "system.max_skipped_in_row=0"], "system.max_skipped_in_row must be >= 1, got 0"),
     Case("onednn_cache", ["train.py", "onednn_cache=-1"], "onednn_cache=-1: expected a whole number >= 0 or null"),
     Case("occupancy_compile", ["train.py", "model=hashgrid", "system.model.occupancy_grid.compile=sometimes"],
-         "system.model.occupancy_grid.compile=sometimes: expected true, false or auto"),
+         "system.model.occupancy_grid.compile='sometimes': expected true, false or auto"),
     Case("video_fps", ["train.py", "system.video_fps=0"], "system.video_fps must be a number > 0 (frames per second), got 0"),
     Case("video_quality", ["train.py", "system.video_quality=11"],
          "system.video_quality must be a number from 0 to 10 (video quality, 10 best), got 11"),
