@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nerf_lab.errors import UserInputError
-from nerf_lab.engine.compiling import COMPILE_VARIABLE, compiler_available, warn_eager  # noqa: F401 (re-exported)
+from nerf_lab.engine.compiling import COMPILE_VARIABLE, compiled_or_eager, compiler_available, warn_eager  # noqa: F401 (re-exported)
 
 #: Instant-NGP's hashing primes, one per dimension (the first is 1 for memory coherence).
 PRIMES = (1, 2654435761, 805459861)
@@ -296,7 +296,7 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
     whose number of points is dynamic (one compile for every batch size) and whose layout is constant —
     compiled once per process and layout: the gather on every thread, the table's gradient
     (:class:`_CompiledHashEncode`) on one; or, with one warning, :func:`hash_encode` itself where the first
-    compiled call fails (e.g. no C++ compiler). Differentiable in the table, not in ``x``."""
+    compiled call fails (e.g. no C++ compiler). Where ``x`` needs a gradient the eager function runs."""
     key = (tuple(resolutions), tuple(sizes))
     if key in _COMPILED:
         return _COMPILED[key]
@@ -313,26 +313,15 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
 
     compiled_encode = torch.compile(encode)
     compiled_with_corners = torch.compile(encode_with_corners)
-    compiled_backward = torch.compile(fused_hash_encode_backward, options={"cpp.threads": 1})
 
-    backward_of = {}  # "run": the backward that runs (compiled, or eager where its compile failed)
+    # compiled on its first call (the first backward); where that fails, eagerly from then on (one warning)
+    backward = compiled_or_eager(fused_hash_encode_backward, "hash encoding (the table's gradient)",
+                                 options={"cpp.threads": 1})
 
     def dynamic_backward(idx: Tensor, weights: Tensor, grad_features: Tensor, n_entries: int) -> Tensor:
-        if "run" in backward_of:
-            return backward_of["run"](idx, weights, grad_features, n_entries)
-        try:  # compiled on its first call (the first backward): where that fails, eagerly from then on
-            out = compiled_backward_call(idx, weights, grad_features, n_entries)
-            backward_of["run"] = compiled_backward_call
-        except Exception as err:  # noqa: BLE001 - the eager function is exact
-            warn_eager("hash encoding (the table's gradient)", err)
-            backward_of["run"] = fused_hash_encode_backward
-            out = fused_hash_encode_backward(idx, weights, grad_features, n_entries)
-        return out
-
-    def compiled_backward_call(idx: Tensor, weights: Tensor, grad_features: Tensor, n_entries: int) -> Tensor:
         for tensor in (idx, weights, grad_features):
             torch._dynamo.mark_dynamic(tensor, 0)
-        return compiled_backward(idx, weights, grad_features, n_entries)
+        return backward(idx, weights, grad_features, n_entries)
 
     def compiled(x: Tensor, table: Tensor) -> Tensor:
         if x.shape[0] < 2 or x.requires_grad:  # a 0- or 1-point batch would be a shape of its own; x's gradient
