@@ -259,14 +259,20 @@ def test_an_encoding_that_does_not_compile_warns_once_and_runs_eagerly(monkeypat
     enc = HashEncoding(n_levels=3, n_features=2, log2_table_size=9, base_resolution=4, max_resolution=40, compile=True)
     x = torch.rand(50, 3)
     with caplog.at_level(logging.WARNING, logger="nerf_lab.engine.compiling"):
+        with torch.no_grad():
+            plain = [enc(x), enc(x)]
         first, second = enc(x), enc(x)
+        first.sum().backward()
+        second.sum().backward()
     warnings = [r.getMessage() for r in caplog.records if "torch.compile failed" in r.getMessage()]
-    assert warnings == ["hash encoding: torch.compile failed (no working C++ compiler found); running eagerly"]
-    reference = hash_encode(x, enc.table, enc.resolutions, enc.sizes)
-    torch.testing.assert_close(first, reference)
-    torch.testing.assert_close(second, reference)
-    second.sum().backward()
-    assert enc.table.grad is not None and enc.table.grad.abs().sum() > 0
+    assert warnings == [f"hash encoding{part}: torch.compile failed (no working C++ compiler found); running eagerly"
+                        for part in ("", " (training)", " (the table's gradient)")]  # each part once
+    table = enc.table.detach().clone().requires_grad_()
+    reference = hash_encode(x, table, enc.resolutions, enc.sizes)
+    for got in (*plain, first, second):
+        torch.testing.assert_close(got, reference)
+    (expected,) = torch.autograd.grad(2 * reference.sum(), table)
+    torch.testing.assert_close(enc.table.grad, expected)
 
 
 def test_nerf_lab_compile_0_turns_auto_off_and_a_compiler_turns_it_on(monkeypatch):

@@ -36,13 +36,14 @@ def warn_eager(what: str, err: Exception) -> None:
     log.warning("%s: torch.compile failed (%s); running eagerly", what, first)
 
 
-def compiled_or_eager(function: Callable, what: str, **compile_kwargs) -> Callable:
+def compiled_or_eager(function: Callable, what: str, eager: Callable | None = None, **compile_kwargs) -> Callable:
     """``function`` through ``torch.compile(function, **compile_kwargs)``; where its first call raises, a warning
-    naming ``what`` and ``function`` itself from then on (the same values: the compiled function is a faster
-    form of it)."""
+    naming ``what`` and ``eager`` (``function`` itself when None) from then on: the same values, the compiled
+    function being a faster form of it."""
     import torch
 
     compiled = torch.compile(function, **compile_kwargs)
+    fallback = function if eager is None else eager
     state: dict[str, Callable] = {}
 
     def call(*args, **kwargs):
@@ -54,8 +55,8 @@ def compiled_or_eager(function: Callable, what: str, **compile_kwargs) -> Callab
             state["run"] = compiled
         except Exception as err:  # noqa: BLE001 - whatever the compiler raises, the eager function is exact
             warn_eager(what, err)
-            state["run"] = function
-            out = function(*args, **kwargs)
+            state["run"] = fallback
+            out = fallback(*args, **kwargs)
         return out
 
     return call

@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from nerf_lab.errors import UserInputError
-from nerf_lab.engine.compiling import COMPILE_VARIABLE, compiled_or_eager, compiler_available, warn_eager  # noqa: F401 (re-exported)
+from nerf_lab.engine.compiling import COMPILE_VARIABLE, compiled_or_eager, compiler_available  # noqa: F401 (re-exported)
 
 #: Instant-NGP's hashing primes, one per dimension (the first is 1 for memory coherence).
 PRIMES = (1, 2654435761, 805459861)
@@ -295,8 +295,9 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
     """:func:`fused_hash_encode` for one level layout through ``torch.compile`` — a function of ``(x, table)``
     whose number of points is dynamic (one compile for every batch size) and whose layout is constant —
     compiled once per process and layout: the gather on every thread, the table's gradient
-    (:class:`_CompiledHashEncode`) on one; or, with one warning, :func:`hash_encode` itself where the first
-    compiled call fails (e.g. no C++ compiler). Where ``x`` needs a gradient the eager function runs."""
+    (:class:`_CompiledHashEncode`) on one. Each of its three compiled functions (the gather without grad, with
+    grad, the gradient) that fails to compile (e.g. no C++ compiler) warns once and runs eagerly
+    (:func:`~nerf_lab.engine.compiling.compiled_or_eager`). Where ``x`` needs a gradient the eager function runs."""
     key = (tuple(resolutions), tuple(sizes))
     if key in _COMPILED:
         return _COMPILED[key]
@@ -311,10 +312,10 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
     def eager(x: Tensor, table: Tensor) -> Tensor:
         return hash_encode(x, table, *layout)
 
-    compiled_encode = torch.compile(encode)
-    compiled_with_corners = torch.compile(encode_with_corners)
-
-    # compiled on its first call (the first backward); where that fails, eagerly from then on (one warning)
+    # each compiled on its first call; where that fails, eagerly from then on, with one warning each (the gather
+    # without grad falls back to hash_encode, the faster eager form; the others to their own eager functions)
+    compiled_encode = compiled_or_eager(encode, "hash encoding", eager=eager)
+    compiled_with_corners = compiled_or_eager(encode_with_corners, "hash encoding (training)")
     backward = compiled_or_eager(fused_hash_encode_backward, "hash encoding (the table's gradient)",
                                  options={"cpp.threads": 1})
 
@@ -332,18 +333,8 @@ def compiled_hash_encode(resolutions: list[int], sizes: list[int]):
         with torch.no_grad():
             return compiled_encode(x, table)
 
-    def first_call(x: Tensor, table: Tensor) -> Tensor:
-        try:
-            out = compiled(x, table)
-            _COMPILED[key] = compiled
-        except Exception as err:  # noqa: BLE001 - whatever the compiler raises, the eager function is exact
-            warn_eager("hash encoding", err)
-            _COMPILED[key] = eager
-            out = eager(x, table)
-        return out
-
-    _COMPILED[key] = first_call
-    return first_call
+    _COMPILED[key] = compiled
+    return compiled
 
 
 #: Real spherical-harmonics coefficients of degrees 0–3 (16 functions), as tiny-cuda-nn evaluates them.
