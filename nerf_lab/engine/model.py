@@ -114,7 +114,7 @@ class NeRFModel(nn.Module):
     def render_views(self, origins: Tensor, directions: Tensor) -> dict[str, Tensor]:
         """Render a whole image (..., 3) rays deterministically, in chunks; the coarse colour head is skipped."""
         chunk = render_chunk_for(origins.device, self.sampling.n_coarse + self.sampling.n_fine, self.render_chunk,
-                                 skipping=self.occupancy is not None)
+                                 skipping=self.occupancy is not None and self.occupancy.active)
         return render_image(self.coarse_field, self.fine_field, origins, directions, self.sampling, self.background,
                             chunk=chunk, occupancy=self.occupancy)
 
