@@ -61,7 +61,7 @@ class Case:
     n_fine: int
     batch: int = 1024
     micro_batch: int = 128
-    render_chunk: int = 1024
+    render_chunk: int | str = "auto"  # rays per render chunk; auto: as the model picks (engine.device.render_chunk_for)
     field: str = "mlp"  # mlp (NeRFField, coarse + fine) or hashgrid (HashGridField, one field)
     occupancy: bool = False  # skip empty space with a grid occupied only within occupied_radius of the origin
     occupied_radius: float = 0.5
@@ -272,7 +272,11 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     side = 100
     origins, dirs, _ = _rays(side * side, device=device)
     background = torch.ones(3, device=device)
-    render_fn = lambda o, d: render_image(coarse, fine, o, d, sampling, background, chunk=case.render_chunk,  # noqa: E731
+    from nerf_lab.engine.device import render_chunk_for
+
+    chunk = render_chunk_for(torch.device(device), case.n_coarse + case.n_fine, case.render_chunk,
+                             skipping=occupancy is not None)
+    render_fn = lambda o, d: render_image(coarse, fine, o, d, sampling, background, chunk=chunk,  # noqa: E731
                                           occupancy=occupancy)
     if device.startswith("cuda"):
         torch.cuda.reset_peak_memory_stats(device)
@@ -284,7 +288,7 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
                   "samples_per_ray": samples_per_ray,
                   "train_peak_mb": train_peak,
                   "render_rays_per_s": side * side / render, "render_100_s": render,
-                  "render_800_s": render * 64, "render_800_measured": False}
+                  "render_800_s": render * 64, "render_800_measured": False, "render_chunk": chunk}
         if full:
             big_o, big_d, _ = _rays(800 * 800, device=device)
             _synchronize(device)
