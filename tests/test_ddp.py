@@ -176,7 +176,6 @@ def test_a_non_finite_loss_or_gradient_on_one_rank_is_skipped_by_every_rank(tmp_
     assert all(torch.isfinite(v).all() for v in weights[0].values())
 
 
-@pytest.mark.slow  # a DDP launch that stops at its first check (10 s on a 2-core AMD EPYC)
 def test_a_global_batch_that_does_not_split_among_the_processes_is_a_one_line_error(tmp_path, scene_cache):
     run = tmp_path / "run"
     done = run_cli([*DDP, "data.batch_size=255", f"hydra.run.dir={run}"], scene_cache)

@@ -133,6 +133,7 @@ def test_joblib_jobs_share_the_cores_and_a_plain_run_keeps_them(tmp_path, scene_
     assert metrics(tmp_path / "plain")["cost"]["machine"]["threads"] == int(default.stdout)
 
 
+@pytest.mark.slow  # a submitit sweep of two jobs (14 s on a 2-core AMD EPYC)
 def test_submitit_local_sweep_runs_each_job_and_the_report_reads_it(tmp_path, scene_cache, capsys):
     from nerf_lab.tools.report import collect_runs
     from nerf_lab.tools.report import main as report

@@ -510,13 +510,7 @@ def logged_losses(output_dir: Path) -> dict[int, float]:
         return {int(r["step"]): float(r["train/loss"]) for r in csv.DictReader(f) if r.get("train/loss")}
 
 
-def slow_without_bf16_kernels(test):
-    """A CPU without oneDNN's bf16 kernels (AVX2 only) emulates bf16 GEMMs ~40x slower than float32 and
-    ``trainer.precision=auto`` never takes bf16 there: there a long bf16 training test goes with the slow ones."""
-    return test if cpu_has_bf16() else pytest.mark.slow(test)
-
-
-@slow_without_bf16_kernels
+@pytest.mark.slow  # two 300-step runs (27 s on a 2-core AMD EPYC; 193 s where bf16 is emulated)
 def test_bf16_mixed_training_is_finite_and_tracks_float32(tmp_path, scene_cache):
     from nerf_lab.training.run import train
 
