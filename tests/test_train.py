@@ -270,7 +270,7 @@ def test_the_lr_decay_follows_a_time_budget():
     assert steps_only.get_last_lr()[0] == pytest.approx(1.0)  # no budget: the clock is ignored
 
 
-#: the sweeps the default run keeps (the rest are slow: 9-31 s each on a 2-core AMD EPYC, 85 s in all)
+#: the sweeps the default run keeps (the rest are slow: 9-31 s each on a 2-core AMD EPYC, 86 s in all)
 DEFAULT_RUN_SWEEPS = {"quick", "frontier"}
 
 

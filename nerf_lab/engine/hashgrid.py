@@ -162,14 +162,13 @@ def fused_hash_encode(x: Tensor, table: Tensor, resolutions: list[int], sizes: l
     Returns:
         (N, L·F).
     """
+    if not torch.is_grad_enabled():  # the corners unrolled: 1.5x faster compiled without grad
+        return fused_hash_encode_with_corners(x, table, resolutions, sizes)[0]
     n_points, n_levels = x.shape[0], len(resolutions)
     with torch.autocast(device_type=x.device.type, enabled=False):
         idx, weights = fused_corners(x.to(table.dtype), resolutions, sizes)
         rows = table[idx]  # (N, L, 8, F)
-        if torch.is_grad_enabled():  # a reduction whose backward is one scatter loop
-            features = (rows * weights[..., None]).sum(dim=2)  # (N, L, F)
-        else:  # the corners unrolled: one loop over (point, level, feature), 1.5x faster compiled without grad
-            features = sum(rows[:, :, c] * weights[:, :, c, None] for c in range(8))
+        features = (rows * weights[..., None]).sum(dim=2)  # (N, L, F): a reduction whose backward is one scatter loop
         return features.reshape(n_points, n_levels * table.shape[1])
 
 
@@ -190,8 +189,9 @@ def fused_hash_encode_backward(idx: Tensor, weights: Tensor, grad_features: Tens
 
 def fused_hash_encode_with_corners(x: Tensor, table: Tensor, resolutions: list[int],
                                    sizes: list[int]) -> tuple[Tensor, Tensor, Tensor]:
-    """:func:`fused_hash_encode` without a graph, and the corners (``idx``, ``weights`` (N, L, 8)) its
-    backward (:func:`fused_hash_encode_backward`) needs."""
+    """:func:`fused_hash_encode` with the corners unrolled (one loop over (point, level, feature) compiled, for
+    calls without a graph), and the corners (``idx``, ``weights`` (N, L, 8)) its backward
+    (:func:`fused_hash_encode_backward`) needs."""
     n_points, n_levels = x.shape[0], len(resolutions)
     with torch.autocast(device_type=x.device.type, enabled=False):
         idx, weights = fused_corners(x.to(table.dtype), resolutions, sizes)

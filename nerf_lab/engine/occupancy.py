@@ -14,11 +14,14 @@ the field fills later comes back.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
+
+from nerf_lab.engine.device import CPU_RENDER_SAMPLES
 
 
 def checked_box(aabb: Sequence[float]) -> list[float]:
@@ -72,18 +75,13 @@ def occupied_along(origins: Tensor, directions: Tensor, t: Tensor, occupied: Ten
     return inside & occupied[cell_index(unit, resolution)]
 
 
-_COMPILED_OCCUPIED_ALONG: list = []
-
-
+@functools.cache
 def _compiled_occupied_along():
     """:func:`occupied_along` through ``torch.compile`` (every size dynamic, one thread), compiled once per
     process (eager, with a warning, where that fails)."""
-    if not _COMPILED_OCCUPIED_ALONG:
-        from nerf_lab.engine.compiling import compiled_or_eager
+    from nerf_lab.engine.compiling import compiled_or_eager
 
-        _COMPILED_OCCUPIED_ALONG.append(compiled_or_eager(occupied_along, "occupancy grid", dynamic=True,
-                                                          options={"cpp.threads": 1}))
-    return _COMPILED_OCCUPIED_ALONG[0]
+    return compiled_or_eager(occupied_along, "occupancy grid", dynamic=True, options={"cpp.threads": 1})
 
 
 class OccupancyGrid(nn.Module):
@@ -207,9 +205,9 @@ def bucket_size(n: int, steps_per_octave: int = 8) -> int:
     return -(-n // step) * step
 
 
-#: the most samples a field runs on at once in a packed evaluation without grad (a render's): 1024 rays of 64
-#: samples' worth (``nerf_lab.engine.device.CPU_RENDER_SAMPLES``), a chunk's rays however many they keep
-PACKED_RENDER_SAMPLES = 65536
+#: the most samples a field runs on at once in a packed evaluation without grad (a render's): a CPU render chunk's
+#: worth (1024 rays of 64 samples), a chunk's rays however many they keep
+PACKED_RENDER_SAMPLES = CPU_RENDER_SAMPLES
 
 
 class PackedSamples(NamedTuple):
@@ -271,11 +269,11 @@ def _field_at(field: nn.Module, points: Tensor | Callable[[Tensor, Tensor], Tens
     padding = bucket_size(n) - n
     run_rays = torch.cat([ray_index, ray_index[:1].expand(padding)]) if padding else ray_index
     run_samples = torch.cat([sample_index, sample_index[:1].expand(padding)]) if padding else sample_index
-    packed = points(run_rays, run_samples) if callable(points) else points[run_rays, run_samples]  # (M + padding, 3)
+    at = points(run_rays, run_samples) if callable(points) else points[run_rays, run_samples]  # (M + padding, 3)
     if with_rgb:
-        rgb, sigma = field.forward_packed(packed, directions, run_rays)
+        rgb, sigma = field.forward_packed(at, directions, run_rays)
         return rgb[:n], sigma[:n]
-    return None, field.density(packed)[:n]
+    return None, field.density(at)[:n]
 
 
 def evaluate_field(field: nn.Module, points: Tensor, directions: Tensor, keep: Tensor | None,

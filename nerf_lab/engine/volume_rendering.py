@@ -19,6 +19,14 @@ MAX_DENSITY = 1e10
 LAST_DELTA = 1e10
 
 
+def sample_intervals(t: Tensor, last_delta: float | Tensor) -> Tensor:
+    """Each sample's interval (n_rays, n_samples), >= 0: to the next sample of its ray, and ``last_delta`` (a float,
+    or (n_rays,)) for the last. t: (n_rays, n_samples) sorted depths."""
+    last = (last_delta.to(t).reshape(-1, 1).expand(t.shape[0], 1) if isinstance(last_delta, Tensor)
+            else torch.full_like(t[:, :1], last_delta))
+    return torch.cat([t[:, 1:] - t[:, :-1], last], dim=-1).clamp_min(0.0)
+
+
 def composite(
     rgb: Tensor,
     sigma: Tensor,
@@ -50,10 +58,7 @@ def composite(
     with torch.autocast(device_type=sigma.device.type, enabled=False):
         dtype = torch.promote_types(torch.promote_types(sigma.dtype, t.dtype), torch.float32)
         sigma, t = sigma.to(dtype).clamp(0.0, MAX_DENSITY), t.to(dtype)
-        last = (last_delta.to(t).reshape(-1, 1).expand(t.shape[0], 1) if isinstance(last_delta, Tensor)
-                else torch.full_like(t[:, :1], last_delta))
-        delta = torch.cat([t[:, 1:] - t[:, :-1], last], dim=-1).clamp_min(0.0)
-        optical_depth = sigma * delta
+        optical_depth = sigma * sample_intervals(t, last_delta)
         alpha = -torch.expm1(-optical_depth)
         before = torch.cat([torch.zeros_like(optical_depth[:, :1]), torch.cumsum(optical_depth[:, :-1], dim=-1)], dim=-1)
         weights = alpha * torch.exp(-before)
@@ -218,8 +223,7 @@ class RaySamplingConfig:
         scale = None if length is None else length.to(t)[:, None]
         if scale is not None:
             t, last = t * scale, last * scale[:, 0]
-        last = last.reshape(-1, 1) if isinstance(last, Tensor) else torch.full_like(t[:, :1], last)
-        delta = torch.cat([t[:, 1:] - t[:, :-1], last.to(t)], dim=-1)
+        delta = sample_intervals(t, last)
         where = (packed.ray_index, packed.sample_index)
         out = composite_packed(packed.rgb, packed.sigma, t[where], delta[where], packed.ray_index, t.shape[0],
                                t[:, 0], t[:, -1], background)

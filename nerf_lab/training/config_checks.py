@@ -76,6 +76,11 @@ def _whole_at_least(low: int) -> Callable[[Any], str | None]:
     return rule
 
 
+def _compile_setting(value: Any) -> str | None:
+    """A ``compile`` setting: true, false or auto (the hash encoding's, the occupancy grid's)."""
+    return None if value is True or value is False or value == "auto" else "true, false or auto"
+
+
 def _positive_number(value: Any) -> str | None:
     if not _is_number(value) or not math.isfinite(value) or value <= 0:
         return "a finite number > 0"
@@ -189,7 +194,7 @@ def _check_field(problems: _Problems, field: str) -> None:
             problems.check(f"{field}.max_resolution", lambda v: None if _is_whole(v) and v >= base else
                            f"a whole number >= {source_key(problems.cfg, f'{field}.base_resolution')}={base}")
         problems.check(f"{field}.method", lambda v: None if v in METHODS else " or ".join(map(repr, METHODS)))
-        problems.check(f"{field}.compile", lambda v: None if v is True or v is False or v == "auto" else "true, false or auto")
+        problems.check(f"{field}.compile", _compile_setting)
         for key in ("color_layers", "color_width"):
             problems.check(f"{field}.{key}", _whole_at_least(1))
         geo = problems.check(f"{field}.geo_features", _whole_at_least(0))
@@ -273,8 +278,7 @@ def _check_model(problems: _Problems) -> None:
         problems.check("system.model.occupancy_grid.decay", lambda v: None if _is_number(v) and 0 < v <= 1 else "in (0, 1]")
         problems.check("system.model.occupancy_grid.threshold", _positive_number)
         if OmegaConf.select(cfg, "system.model.occupancy_grid.compile") is not None:
-            problems.check("system.model.occupancy_grid.compile",
-                           lambda v: None if v is True or v is False or v == "auto" else "true, false or auto")
+            problems.check("system.model.occupancy_grid.compile", _compile_setting)
     if OmegaConf.select(cfg, "system.model.render_chunk") != "auto":
         problems.check("system.model.render_chunk", _whole_at_least(1))
     problems.check("optimizer.lr", _positive_number)
