@@ -7,12 +7,13 @@ import re
 from pathlib import Path
 
 import lightning.pytorch as pl
+import pytest
 import torch
 
 from nerf_lab.training import lightning_private
 
 PACKAGE = Path(__file__).resolve().parents[1] / "nerf_lab"
-PRIVATE_USES = re.compile(r"\._trainer\b|_checkpoint_connector|_hydra_subprocess_cmd")
+PRIVATE_USES = re.compile(r"\._trainer\b|_checkpoint_connector|_logger_connector|_hydra_subprocess_cmd")
 
 
 def test_a_module_knows_whether_it_is_attached_to_a_trainer():
@@ -42,6 +43,43 @@ def test_the_checkpoint_dict_is_dumped_without_saving(tmp_path):
     checkpoint = lightning_private.dump_checkpoint(trainer)
     assert checkpoint["global_step"] == 2 and "layer.weight" in checkpoint["state_dict"]
     assert not list(tmp_path.rglob("*.ckpt"))
+
+
+class _Recorder(pl.LightningModule):
+    """Records, at each step's on_train_batch_end, whether the loggers write that step."""
+
+    def __init__(self):
+        super().__init__()
+        self.layer = torch.nn.Linear(2, 1)
+        self.written: list[bool] = []
+
+    def training_step(self, batch, batch_idx):
+        return self.layer(batch).sum()
+
+    def on_train_batch_end(self, outputs, batch, batch_idx):
+        self.written.append(lightning_private.logs_this_step(self.trainer))
+
+    def configure_optimizers(self):
+        return torch.optim.SGD(self.parameters(), lr=0.1)
+
+
+class _StopAt(pl.Callback):
+    def __init__(self, step: int):
+        self.step = step
+
+    def on_train_batch_end(self, trainer, module, outputs, batch, batch_idx):
+        trainer.should_stop = trainer.should_stop or trainer.global_step >= self.step
+
+
+@pytest.mark.parametrize("stop_at, written", [(None, [False, False, True, False, False, True, False]),
+                                              (5, [False, False, True, False, True])])
+def test_a_step_is_known_to_be_logged_every_n_steps_and_when_the_trainer_stops(tmp_path, stop_at, written):
+    module = _Recorder()
+    trainer = pl.Trainer(accelerator="cpu", max_steps=7, log_every_n_steps=3, logger=False,
+                         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
+                         default_root_dir=tmp_path, callbacks=[_StopAt(stop_at)] if stop_at else [])
+    trainer.fit(module, torch.utils.data.DataLoader(torch.randn(16, 2), batch_size=2))
+    assert module.written == written
 
 
 def test_the_ddp_launcher_takes_our_command_and_gets_its_own_back():

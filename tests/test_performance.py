@@ -7,6 +7,7 @@ import os
 import subprocess
 import sys
 
+import lightning.pytorch as pl
 import pytest
 import torch
 
@@ -282,3 +283,58 @@ def test_the_onednn_caches_are_never_set_over_the_users_own(monkeypatch):
     with pytest.raises(ValueError, match="whole number"):
         cap_onednn_caches(-1)
     assert cap_onednn_caches(64) == [primitive, lru] and os.environ[lru] == "64"
+
+
+class RaysPerPass(pl.Callback):
+    """Records the rays of every training pass (each ``model.get_outputs`` call) of each step."""
+
+    def __init__(self):
+        self.steps: list[list[int]] = []
+
+    def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
+        self.steps.append([])
+        model = pl_module.model
+        if not hasattr(model, "_unwrapped_get_outputs"):
+            model._unwrapped_get_outputs = model.get_outputs
+
+            def recorded(origins, directions, *args, **kwargs):
+                if torch.is_grad_enabled():
+                    self.steps[-1].append(int(origins.shape[0]))
+                return model._unwrapped_get_outputs(origins, directions, *args, **kwargs)
+
+            model.get_outputs = recorded
+
+
+@pytest.mark.parametrize("budget, occupancy", [(None, False), (512, False), (600, True)])
+def test_a_pass_holds_at_most_micro_batch_samples(tiny_cfg, budget, occupancy):
+    """micro_batch (128 rays) splits a step, fewer rays a pass (a power of two) where its 24 samples a ray
+    (8 coarse, then 8 + 8 fine) would go over micro_batch_samples; with an occupancy grid the split follows
+    the samples it keeps."""
+    from nerf_lab.training.run import train
+
+    tiny_cfg.system.micro_batch_samples = budget
+    tiny_cfg.model.occupancy = occupancy
+    tiny_cfg.callbacks.rays_per_pass = {"_target_": "test_performance.RaysPerPass"}
+    metrics, objects = train(tiny_cfg)
+    recorder = next(c for c in objects["trainer"].callbacks if isinstance(c, RaysPerPass))
+    system = objects["system"]
+    batch = tiny_cfg.data.batch_size
+    assert len(recorder.steps) == 5 and all(sum(step) == batch for step in recorder.steps)
+    if budget is None:
+        assert all(set(step) == {128} for step in recorder.steps)
+    elif not occupancy:
+        assert all(set(step) == {16} for step in recorder.steps)  # 512 // 24 samples = 21: 16 rays
+    else:
+        assert set(recorder.steps[0]) == {16}  # before any step: every sample, 600 // 24 = 25: 16 rays
+        per_ray = system.last_samples_per_ray
+        expected = 128 if 600 / per_ray >= 128 else 1 << (int(600 / per_ray).bit_length() - 1)
+        assert set(recorder.steps[-1]) == {expected}
+
+
+def test_micro_batch_samples_must_be_a_whole_number(tiny_cfg):
+    from nerf_lab.training.run import train
+
+    tiny_cfg.system.micro_batch_samples = 0
+    with pytest.raises(Exception) as raised:
+        train(tiny_cfg)
+    assert "system.micro_batch_samples" in str(raised.value) and ">= 1" in str(raised.value)

@@ -52,6 +52,9 @@ model:
 optimizer: ${optimizer}
 scheduler: ${scheduler}
 micro_batch: ${model.micro_batch}
+# at most this many field evaluations a pass (one process): fewer rays a micro-batch while an occupancy grid still
+# keeps most samples (its first steps), so that memory stays as at the sparse steps; null: micro_batch rays always
+micro_batch_samples: 65536
 # torch.compile the fields (opt-in: docs/performance.md: Performance shows where it gains and where it loses)
 compile_fields: false
 output_dir: ${paths.output_dir}

@@ -270,6 +270,8 @@ def _check_model(problems: _Problems) -> None:
         if isinstance(OmegaConf.select(cfg, field), DictConfig):
             _check_field(problems, field)
     problems.check("system.micro_batch", _whole_at_least(1))
+    if OmegaConf.select(cfg, "system.micro_batch_samples") is not None:
+        problems.check("system.micro_batch_samples", _whole_at_least(1))
     # the scene box (an occupancy grid's, a hash grid's) and the occupancy grid
     problems.check("model.aabb", _box)
     if OmegaConf.select(cfg, "system.model.occupancy", default=False):

@@ -18,6 +18,13 @@ def attached_trainer(module: pl.LightningModule) -> pl.Trainer | None:
     return module._trainer
 
 
+def logs_this_step(trainer: pl.Trainer) -> bool:
+    """Whether the loggers write the metrics of the training step under way (every ``log_every_n_steps``, and
+    the step after which the trainer stops): asked from ``on_train_batch_end``, after the callbacks' own (the
+    timer's ``max_time`` stop among them)."""
+    return trainer._logger_connector.should_update_logs
+
+
 def dump_checkpoint(trainer: pl.Trainer) -> dict:
     """The checkpoint dict ``trainer.save_checkpoint`` would write, without its collective barrier: for one
     process saving alone (a signal handler under DDP)."""

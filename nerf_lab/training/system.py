@@ -17,7 +17,7 @@ from torch import Tensor
 from nerf_lab.engine import metrics
 from nerf_lab.engine.device import rank_and_world
 from nerf_lab.errors import UserInputError
-from nerf_lab.training.lightning_private import attached_trainer
+from nerf_lab.training.lightning_private import attached_trainer, logs_this_step
 from nerf_lab.engine.model import NeRFModel
 from nerf_lab.seeding import OCCUPANCY_CELLS, REGULARIZED_VERTICES, STEP_JITTER, derived_seed, run_seed
 from nerf_lab.visualize import check_video, save_png, save_test_renders, save_turntable
@@ -60,6 +60,7 @@ class NeRFSystem(pl.LightningModule):
         optimizer: Callable[..., torch.optim.Optimizer],
         scheduler: Callable[..., torch.optim.lr_scheduler.LRScheduler] | None = None,
         micro_batch: int = 256,
+        micro_batch_samples: int | None = None,
         compile_fields: bool = False,
         output_dir: str | None = None,
         turntable_frames: int = 40,
@@ -77,6 +78,13 @@ class NeRFSystem(pl.LightningModule):
             raise UserInputError(f"system.scheduler_interval must be 'step' or 'epoch', got {scheduler_interval!r}")
         self.scheduler_interval = scheduler_interval  # the lr scheduler steps after every step, or every epoch
         self.micro_batch = int(micro_batch)
+        # at most this many field evaluations a pass, in one process: a micro-batch of fewer rays (a power of two)
+        # where the last step's samples per ray (before any, every sample) times micro_batch would go over
+        if micro_batch_samples is not None and int(micro_batch_samples) < 1:
+            raise UserInputError(f"system.micro_batch_samples must be a whole number >= 1 or null, got "
+                                 f"{micro_batch_samples!r}")
+        self.micro_batch_samples = None if micro_batch_samples is None else int(micro_batch_samples)
+        self.last_samples_per_ray: float | None = None
         self.compile_fields = bool(compile_fields)
         self.output_dir = Path(output_dir) if output_dir else None
         self.turntable_frames = turntable_frames
@@ -95,6 +103,7 @@ class NeRFSystem(pl.LightningModule):
         self.stop_reason: str | None = None
         # field evaluations per ray, in training and in the test renders
         self.train_samples, self.train_sample_rays = 0, 0
+        self.step_logs: tuple[StepTally, int] | None = None  # the step just taken, for on_train_batch_end's logs
         self.render_samples_per_ray: list[float] = []
 
     def configure_model(self) -> None:
@@ -113,12 +122,30 @@ class NeRFSystem(pl.LightningModule):
         return {"optimizer": optimizer, "lr_scheduler": {"scheduler": self.scheduler_factory(optimizer),
                                                          "interval": self.scheduler_interval}}
 
-    def _micro_batch_rows(self, batch: Mapping) -> int:
+    def _micro_batch_rays(self, distributed: bool) -> int:
+        """Rays a pass: ``micro_batch``, or the largest power of two at most that whose samples (at the last step's
+        samples per ray; every sample before the first step) stay within ``micro_batch_samples``. An occupancy
+        grid keeps every sample until it has learnt where space is empty: 1024 rays of 256 samples in one pass
+        took the hash grid's peak RSS from ~950 to 1,120 MB (docs/performance.md: The hash grid's step, fourth
+        round). Under DDP every rank splits the same (the jitter each rank skips depends on it): ``micro_batch``."""
+        if self.micro_batch_samples is None or distributed:
+            return self.micro_batch
+        per_ray = self.last_samples_per_ray
+        if per_ray is None:  # every sample: the coarse pass's, and the fine pass's coarse + fine
+            sampling = self.model.sampling
+            per_ray = sampling.n_coarse + (sampling.n_coarse + sampling.n_fine if sampling.n_fine else 0)
+        fits = int(self.micro_batch_samples / max(float(per_ray), 1e-6))
+        if fits >= self.micro_batch:
+            return self.micro_batch
+        return 1 << max(0, fits.bit_length() - 1)
+
+    def _micro_batch_rows(self, batch: Mapping, distributed: bool = False) -> int:
+        rays = self._micro_batch_rays(distributed)
         patch = batch.get("patch_size")
         if patch is None:
-            return self.micro_batch
+            return rays
         per_patch = int(patch) ** 2
-        return per_patch * max(1, self.micro_batch // per_patch)
+        return per_patch * max(1, rays // per_patch)
 
     def training_step(self, batch: Mapping[str, Tensor], batch_idx: int) -> None:
         """One optimiser step over ``batch``: its micro-batches' forward and backward (:meth:`accumulate`),
@@ -149,9 +176,9 @@ class NeRFSystem(pl.LightningModule):
         all-reduces the gradients) waits until every rank knows that every loss is finite
         (:meth:`_finish_distributed`)."""
         n_rays = batch["origins"].shape[0]
-        step_rows = self._micro_batch_rows(batch)
         rank, world_size = rank_and_world(attached_trainer(self))
         distributed = world_size > 1
+        step_rows = self._micro_batch_rows(batch, distributed)
         if distributed:
             self._draw_jitter_before_share(step, rank, n_rays, step_rows)
         starts = list(range(0, n_rays, step_rows))
@@ -224,19 +251,32 @@ class NeRFSystem(pl.LightningModule):
         return None if bool(torch.isfinite(norm)) else f"gradient norm {float(norm):.4g}"
 
     def log_step(self, tally: StepTally, n_rays: int) -> None:
-        """Log a step taken: its loss terms, the steps skipped so far, field evaluations per ray, the grid's
-        occupied fraction, and the fine pass's training PSNR (kept for metrics.json's ``train_mse``)."""
+        """Count a step taken (its field evaluations, the fine pass's training MSE, kept for metrics.json's
+        ``train_mse``) and keep its logs for :meth:`on_train_batch_end`."""
+        self.train_samples += tally.samples
+        self.train_sample_rays += n_rays
+        self.last_samples_per_ray = tally.samples / max(1, n_rays)
+        if tally.gt_values:
+            self.recent_train_mse = [*self.recent_train_mse[-49:], float(tally.fine_sse) / tally.gt_values]
+        self.step_logs = (tally, n_rays)
+
+    def on_train_batch_end(self, outputs, batch, batch_idx: int) -> None:
+        """Log the step just taken (its loss terms, the steps skipped so far, field evaluations per ray, the
+        grid's occupied fraction, the fine pass's training PSNR) where the loggers write this step: every
+        ``trainer.log_every_n_steps`` and the last. Each ``self.log`` costs Lightning ~0.7 ms, so logging every
+        step cost 12% of the hash grid's step (docs/performance.md: The hash grid's step, fourth round)."""
+        pending, self.step_logs = self.step_logs, None
+        if pending is None or not logs_this_step(self.trainer):
+            return
+        tally, n_rays = pending
         for name, value in tally.logged.items():
             self.log(f"train/loss/{name}", value)
         self.log("train/loss", sum(tally.logged.values()), prog_bar=True)
         self.log("train/skipped_steps", float(self.skipped_steps))
-        self.train_samples += tally.samples
-        self.train_sample_rays += n_rays
         self.log("train/samples_per_ray", tally.samples / max(1, n_rays))
         if self.model.occupancy is not None:
             self.log("train/occupied_fraction", self.model.occupancy.occupied_fraction())
         if tally.gt_values:
-            self.recent_train_mse = [*self.recent_train_mse[-49:], float(tally.fine_sse) / tally.gt_values]
             self.log("train/psnr", metrics.psnr_from_mse(tally.fine_sse / tally.gt_values), prog_bar=True)
 
     def test_summary(self) -> dict:
