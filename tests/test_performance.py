@@ -55,6 +55,28 @@ def test_keep_freed_memory_stops_refaulting_freed_blocks():
     assert tuned * 2 < untuned, (tuned, untuned)
 
 
+RETURN_FREED = """
+import sys, torch
+from nerf_lab.training.allocator import keep_freed_memory, return_freed_memory
+def rss_mb():
+    return next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmRSS:")) / 1024
+keep_freed_memory()
+blocks = [torch.ones(2**20) for _ in range(256)]  # 1 GiB of 4 MiB blocks from the heap, each page touched
+del blocks
+kept = rss_mb()
+released = return_freed_memory() if sys.argv[1] == "on" else None
+print(released, kept - rss_mb())
+"""
+
+
+def test_return_freed_memory_gives_the_kept_blocks_back():
+    released, dropped = script_output(RETURN_FREED, "on")
+    _, untouched = script_output(RETURN_FREED, "off")
+    assert released == "True"
+    assert untouched < 64, untouched  # kept: what keep_freed_memory is for
+    assert dropped > 512, dropped  # most of the 1 GiB goes back to the OS
+
+
 def test_keep_freed_memory_refuses_values_glibc_would_reject():
     with pytest.raises(ValueError, match="mmap_threshold_mb"):
         keep_freed_memory(mmap_threshold_mb=64)

@@ -69,9 +69,10 @@ class Case:
 
 
 #: The bench's occupancy cases keep the samples within ``Case.occupied_radius`` of the origin (the rays aim through
-#: it): a fixed sparsity standing for a trained grid's. At 0.5, 2.2 of the hash grid's 64 samples per ray; at 0.75,
-#: ~6, what it keeps training on mic at 100×100 (6.1 samples per ray).
-HASHGRID_RADIUS = 0.75
+#: it): a fixed sparsity standing for a trained grid's. At 0.5, 2.2 of 64 samples per ray; at 0.75, ~6 of 64 (what
+#: the hash grid kept training on mic at 100×100 with 64 samples, 5.5-6.1); at 0.65, ~8.4 of the hash grid's 128
+#: (on mic, 8.39).
+HASHGRID_RADIUS = 0.65
 
 CASES = {
     "paper": Case("paper 8x256, 64+128", 8, 256, (4,), 10, 4, True, 64, 128),
@@ -79,9 +80,9 @@ CASES = {
     "small": Case("small 2x128, 32+32", 2, 128, (), 10, 4, True, 32, 32, micro_batch=256),
     "fast": Case("3x128, 32+32 (the fast preset's fine field)", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256),
     "fast_occupancy": Case("fast + occupancy grid", 3, 128, (), 8, 4, False, 32, 32, micro_batch=256, occupancy=True),
-    "hashgrid": Case("hash grid (model=hashgrid), 64 + occupancy", 1, 64, (), 0, 0, True, 64, 0, micro_batch=1024,
+    "hashgrid": Case("hash grid (model=hashgrid), 128 + occupancy", 1, 64, (), 0, 0, True, 128, 0, micro_batch=1024,
                      field="hashgrid", occupancy=True, occupied_radius=HASHGRID_RADIUS),
-    "hashgrid_eager": Case("hash grid, eager encoding (model.field.compile=false)", 1, 64, (), 0, 0, True, 64, 0,
+    "hashgrid_eager": Case("hash grid, eager encoding (model.field.compile=false)", 1, 64, (), 0, 0, True, 128, 0,
                            micro_batch=1024, field="hashgrid", occupancy=True, encoding_compile=False,
                            occupied_radius=HASHGRID_RADIUS),
 }

@@ -46,6 +46,20 @@ def keep_freed_memory(mmap_threshold_mb: int = GLIBC_MMAP_THRESHOLD_MAX_MB, trim
     return bool(mallopt(M_MMAP_THRESHOLD, mmap_threshold_mb * 2**20)) and bool(mallopt(M_TRIM_THRESHOLD, trim))
 
 
+def return_freed_memory() -> bool:
+    """Hand the heap's free pages back to the OS now (glibc's ``malloc_trim(0)``): what :func:`keep_freed_memory`
+    keeps for training's next step is no use to the test pass that follows, which loads the LPIPS networks and
+    renders at other sizes (~130 MB). Returns whether memory was released: False off glibc, or with none free."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        trim = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
+    except (OSError, AttributeError):
+        return False
+    trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
+    return bool(trim(0))
+
+
 #: Where oneDNN and PyTorch's oneDNN layer (ideep) read their caches' capacities from, once, at first use: oneDNN's
 #: primitive cache, and ideep's own per-thread cache of oneDNN computations. Both hold 1,024 by default.
 ONEDNN_CACHE_VARIABLES = ("ONEDNN_PRIMITIVE_CACHE_CAPACITY", "LRU_CACHE_CAPACITY")

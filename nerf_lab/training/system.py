@@ -263,7 +263,7 @@ class NeRFSystem(pl.LightningModule):
     def on_train_batch_end(self, outputs, batch, batch_idx: int) -> None:
         """Log the step just taken (its loss terms, the steps skipped so far, field evaluations per ray, the
         grid's occupied fraction, the fine pass's training PSNR) where the loggers write this step: every
-        ``trainer.log_every_n_steps`` and the last. Each ``self.log`` costs Lightning ~0.7 ms, so logging every
+        ``trainer.log_every_n_steps``, and the last of a run the clock stops. Each ``self.log`` costs Lightning ~0.7 ms, so logging every
         step cost 12% of the hash grid's step (docs/performance.md: The hash grid's step, fourth round)."""
         pending, self.step_logs = self.step_logs, None
         if pending is None or not logs_this_step(self.trainer):
