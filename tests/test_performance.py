@@ -351,12 +351,3 @@ def test_a_pass_holds_at_most_micro_batch_samples(tiny_cfg, budget, occupancy):
         per_ray = system.last_samples_per_ray
         expected = 128 if 600 / per_ray >= 128 else 1 << (int(600 / per_ray).bit_length() - 1)
         assert set(recorder.steps[-1]) == {expected}
-
-
-def test_micro_batch_samples_must_be_a_whole_number(tiny_cfg):
-    from nerf_lab.training.run import train
-
-    tiny_cfg.system.micro_batch_samples = 0
-    with pytest.raises(Exception) as raised:
-        train(tiny_cfg)
-    assert "system.micro_batch_samples" in str(raised.value) and ">= 1" in str(raised.value)

@@ -327,6 +327,7 @@ PRE_CHECKED = {
     "nerf_lab/training/viewer.py check_view_options #2": ["callbacks.viewer.enabled=true",
                                                            "callbacks.viewer.settle_seconds=-1"],
     "nerf_lab/training/viewer.py LiveViewer.__init__ #1": ["callbacks.viewer.enabled=true", "callbacks.viewer.max_share=0"],
+    "nerf_lab/training/system.py NeRFSystem.__init__ #3": ["system.micro_batch_samples=0"],
 }
 
 

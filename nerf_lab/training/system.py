@@ -78,13 +78,6 @@ class NeRFSystem(pl.LightningModule):
             raise UserInputError(f"system.scheduler_interval must be 'step' or 'epoch', got {scheduler_interval!r}")
         self.scheduler_interval = scheduler_interval  # the lr scheduler steps after every step, or every epoch
         self.micro_batch = int(micro_batch)
-        # at most this many field evaluations a pass, in one process: a micro-batch of fewer rays (a power of two)
-        # where the last step's samples per ray (before any, every sample) times micro_batch would go over
-        if micro_batch_samples is not None and int(micro_batch_samples) < 1:
-            raise UserInputError(f"system.micro_batch_samples must be a whole number >= 1 or null, got "
-                                 f"{micro_batch_samples!r}")
-        self.micro_batch_samples = None if micro_batch_samples is None else int(micro_batch_samples)
-        self.last_samples_per_ray: float | None = None
         self.compile_fields = bool(compile_fields)
         self.output_dir = Path(output_dir) if output_dir else None
         self.turntable_frames = turntable_frames
@@ -99,6 +92,13 @@ class NeRFSystem(pl.LightningModule):
         # a step whose loss or gradient is not finite is skipped (no parameter or Adam state changes);
         # this many in a row stop the run (stop_reason), keeping the last good checkpoint
         self.max_skipped_in_row = int(max_skipped_in_row)
+        # at most this many field evaluations a pass, in one process: a micro-batch of fewer rays (a power of two)
+        # where the last step's samples per ray (before any, every sample) times micro_batch would go over
+        if micro_batch_samples is not None and int(micro_batch_samples) < 1:
+            raise UserInputError(f"system.micro_batch_samples must be a whole number >= 1 or null, got "
+                                 f"{micro_batch_samples!r}")
+        self.micro_batch_samples = None if micro_batch_samples is None else int(micro_batch_samples)
+        self.last_samples_per_ray: float | None = None
         self.skipped_steps, self.skipped_in_row = 0, 0
         self.stop_reason: str | None = None
         # field evaluations per ray, in training and in the test renders
