@@ -116,6 +116,8 @@ BAD_VALUES = [
     (["model=fast", "model.coarse_field.width=0"], "model.coarse_field.width=0: expected a whole number >= 1"),
     (["model=fast", "model.coarse_field.depth=0"], "model.coarse_field.depth=0: expected a whole number >= 1"),
     (["model.micro_batch=0"], "model.micro_batch=0: expected a whole number >= 1"),
+    (["callbacks.freed_memory.every_n_steps=0"], "callbacks.freed_memory.every_n_steps=0: expected a whole number >= 1"),
+    (["system.micro_batch_samples=-1"], "system.micro_batch_samples=-1: expected a whole number >= 1"),
     (["system.model.n_coarse=0"], "system.model.n_coarse=0: expected a whole number >= 1"),  # set where it is used
     (["trainer.max_steps=0"], "trainer.max_steps=0: expected a whole number >= 1 (-1, no step limit, only beside"),
     (["trainer.max_steps=-1"], "trainer.max_steps=-1: expected a whole number >= 1 (-1, no step limit, only beside"),

@@ -8,6 +8,11 @@ model_checkpoint:
   every_n_train_steps: 500
 cost_meter:
   _target_: nerf_lab.training.callbacks.CostMeter
+# the heap's free pages back to the OS every every_n_steps steps (null: never in training) and before the test pass:
+# what allocator.keep_freed_memory keeps grows with an occupancy grid's ever-changing sizes (docs/performance.md)
+freed_memory:
+  _target_: nerf_lab.training.callbacks.ReturnFreedMemory
+  every_n_steps: 100
 # Ctrl-C or SIGTERM: save checkpoints/last.ckpt and a metrics.json with status interrupted and the resume command
 interrupt_checkpoint:
   _target_: nerf_lab.training.callbacks.InterruptCheckpoint

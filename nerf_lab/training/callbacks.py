@@ -1,6 +1,6 @@
 """Callbacks: the cost meter that records what a run's accuracy cost in time, memory and throughput, the
-collapse guard that notices when training has fallen into an empty (background-only) scene, and the
-interrupt checkpoint that saves a run stopped by Ctrl-C or SIGTERM."""
+collapse guard that notices when training has fallen into an empty (background-only) scene, the
+interrupt checkpoint that saves a run stopped by Ctrl-C or SIGTERM, and the return of the heap's free pages."""
 
 from __future__ import annotations
 
@@ -359,6 +359,39 @@ def loss_hint(loss) -> str:
         return ("more, smaller SSIM patches (data.n_patches up, data.patch_size down: with few patches many batches "
                 "hold only background, docs/startup.md: SSIM's collapse), loss=mse or loss=log_cosh, ")
     return ""
+
+
+class ReturnFreedMemory(pl.Callback):
+    """Hand the heap's free pages back to the OS (``allocator.return_freed_memory``) every ``every_n_steps``
+    training steps (None: never during training) and before the test pass's first view (its LPIPS networks
+    loaded: reading VGG's 59 MB of weights left ~50 MB more free in the heap).
+
+    ``allocator: keep_freed_memory`` keeps freed blocks in the heap for the next step's reuse. With an occupancy
+    grid the kept samples change in number at every step, blocks of ever new sizes land between live ones, and
+    the heap's free pages stayed resident: the hash grid's RSS rose from 774 to 1,000 MB over 10 minutes on mic,
+    621 MB of it heap; one return took it from 1,014 to 760 MB and training touched it all again within 40 s
+    (docs/performance.md: The hash grid, fourth round). Returned every 100 steps, the pages a step touches anew
+    are few, and each costs one page fault."""
+
+    def __init__(self, every_n_steps: int | None = 100) -> None:
+        if every_n_steps is not None and int(every_n_steps) < 1:
+            raise ValueError(f"every_n_steps must be >= 1 or None, got {every_n_steps!r}")
+        self.every_n_steps = None if every_n_steps is None else int(every_n_steps)
+        self.returns = 0
+
+    def _return(self) -> None:
+        from nerf_lab.training.allocator import return_freed_memory
+
+        return_freed_memory()
+        self.returns += 1
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        if self.every_n_steps is not None and trainer.global_step % self.every_n_steps == 0:
+            self._return()
+
+    def on_test_batch_start(self, trainer, pl_module, batch, batch_idx, dataloader_idx=0) -> None:
+        if batch_idx == 0:  # training's kept pages and the LPIPS weights' conversion, before the test renders
+            self._return()
 
 
 class InterruptCheckpoint(pl.Callback):

@@ -246,6 +246,9 @@ def _check_callbacks(problems: _Problems) -> None:
         if node is True and name not in SWITCHED_CALLBACKS:
             problems.add(f"callbacks.{name}", node, "a callback's config or null",
                          f"only {', '.join(sorted(SWITCHED_CALLBACKS))} is switched on by name")
+    freed = callbacks.get("freed_memory")
+    if isinstance(freed, DictConfig) and freed.get("every_n_steps") is not None:
+        problems.check("callbacks.freed_memory.every_n_steps", _whole_at_least(1))
     viewer = callbacks.get("viewer")
     if viewer is True or (isinstance(viewer, DictConfig) and viewer.get("enabled")):
         if importlib.util.find_spec("viser") is None:

@@ -221,7 +221,7 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
         OmegaConf.save(cfg, recipe)
     if rank_zero:
         log.info(start_line(cfg, hydra_choices()))
-    from nerf_lab.training.allocator import apply_run_setting, return_freed_memory
+    from nerf_lab.training.allocator import apply_run_setting
 
     apply_run_setting(cfg)
     preprocess = hydra.utils.instantiate(cfg.preprocess) if cfg.get("preprocess") else None
@@ -244,7 +244,6 @@ def _train(cfg: DictConfig, job: "DistributedJob") -> tuple[dict[str, Any], dict
         OmegaConf.save(cfg, recipe)
     if system.stop_reason is not None:  # non-finite steps in a row: no test of weights that stopped learning
         raise stopped_run(system, trainer, callbacks, cfg)
-    return_freed_memory()  # the training steps' kept blocks, before the test pass's own (docs/performance.md)
     trainer.test(system, datamodule=datamodule, verbose=False)
     metrics = ok_record(system, datamodule, OmegaConf.to_container(cfg, resolve=True),
                         cost=find_callback(callbacks, CostMeter), guard=find_callback(callbacks, CollapseGuard),

@@ -126,8 +126,8 @@ class NeRFSystem(pl.LightningModule):
         """Rays a pass: ``micro_batch``, or the largest power of two at most that whose samples (at the last step's
         samples per ray; every sample before the first step) stay within ``micro_batch_samples``. An occupancy
         grid keeps every sample until it has learnt where space is empty: 1024 rays of 256 samples in one pass
-        took the hash grid's peak RSS from ~950 to 1,120 MB (docs/performance.md: The hash grid's step, fourth
-        round). Under DDP every rank splits the same (the jitter each rank skips depends on it): ``micro_batch``."""
+        took the hash grid's peak RSS from ~950 to 1,120 MB (docs/performance.md: The hash grid, fourth round).
+        Under DDP every rank splits the same (the jitter each rank skips depends on it): ``micro_batch``."""
         if self.micro_batch_samples is None or distributed:
             return self.micro_batch
         per_ray = self.last_samples_per_ray
@@ -263,8 +263,9 @@ class NeRFSystem(pl.LightningModule):
     def on_train_batch_end(self, outputs, batch, batch_idx: int) -> None:
         """Log the step just taken (its loss terms, the steps skipped so far, field evaluations per ray, the
         grid's occupied fraction, the fine pass's training PSNR) where the loggers write this step: every
-        ``trainer.log_every_n_steps``, and the last of a run the clock stops. Each ``self.log`` costs Lightning ~0.7 ms, so logging every
-        step cost 12% of the hash grid's step (docs/performance.md: The hash grid's step, fourth round)."""
+        ``trainer.log_every_n_steps``, and the last of a run the clock stops. Each ``self.log`` costs Lightning
+        ~0.7 ms, so logging every step cost 12% of the hash grid's step (docs/performance.md: The hash grid,
+        fourth round)."""
         pending, self.step_logs = self.step_logs, None
         if pending is None or not logs_this_step(self.trainer):
             return
