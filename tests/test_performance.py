@@ -358,12 +358,10 @@ def test_the_heaps_free_pages_go_back_every_n_steps_and_before_the_test_pass(tin
     """callbacks.freed_memory returns the free pages at steps 2 and 4 of 5 with every_n_steps=2, and once before
     the test pass either way."""
     from nerf_lab.training import allocator
-    from nerf_lab.training.callbacks import ReturnFreedMemory
     from nerf_lab.training.run import train
 
     calls = []
     monkeypatch.setattr(allocator, "return_freed_memory", lambda: calls.append(1) or True)
     tiny_cfg.callbacks.freed_memory.every_n_steps = every
-    metrics, objects = train(tiny_cfg)
-    callback = next(c for c in objects["trainer"].callbacks if isinstance(c, ReturnFreedMemory))
-    assert callback.returns == returns and len(calls) == returns
+    train(tiny_cfg)
+    assert len(calls) == returns

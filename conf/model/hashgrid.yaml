@@ -4,11 +4,10 @@
 # 2: the same 32 encoded values from half the corner gathers, 2.2x faster forward + backward here), 2^16
 # entries per level (the paper's NeRF: 2^19), a finest level of 256 (for working resolutions of 100-400
 # pixels; at 64x64 a finest level of 64 overfits less: glossy in 10 minutes, 28.01 dB at 64 (three seeds) against
-# 26.60 at 128 and 26.69 at 256 (one each); docs/performance.md: Accuracy per second), 128 samples per ray
-# (mic at 100x100 in 3 minutes: 29.94 dB at 64 samples, 32.92 at 128,
-# 33.64 at 256, whose 800x800 render took 6.4 s against 3.0: docs/performance.md: The hash grid's step, fourth
-# round). The paper's: model.field.n_levels=16 model.field.n_features=2 model.field.log2_table_size=19
-# model.field.max_resolution=2048
+# 26.60 at 128 and 26.69 at 256 (one each); docs/performance.md: Accuracy per second), 128 samples per ray (mic
+# at 100x100 in 3 minutes: 29.94 dB at 64 samples, 32.92 at 128, 33.64 at 256, whose 800x800 render took 6.4 s
+# against 3.0; docs/performance.md: The hash grid, fourth round). The paper's: model.field.n_levels=16
+# model.field.n_features=2 model.field.log2_table_size=19 model.field.max_resolution=2048
 defaults:
   - override /optimizer@_global_.optimizer: instant_ngp
 field:

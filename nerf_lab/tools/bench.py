@@ -275,8 +275,11 @@ def measure_case(case: Case, precision: str, steps: int, full: bool, compiled: b
     background = torch.ones(3, device=device)
     from nerf_lab.engine.device import render_chunk_for
 
-    chunk = render_chunk_for(torch.device(device), case.n_coarse + case.n_fine, case.render_chunk,
-                             skipping=occupancy is not None)
+    try:
+        chunk = render_chunk_for(torch.device(device), case.n_coarse + case.n_fine, case.render_chunk,
+                                 skipping=occupancy is not None)
+    except TypeError:  # an engine before render_chunk_for(skipping=) (a "before" run): its own chunk
+        chunk = render_chunk_for(torch.device(device), case.n_coarse + case.n_fine, case.render_chunk)
     render_fn = lambda o, d: render_image(coarse, fine, o, d, sampling, background, chunk=chunk,  # noqa: E731
                                           occupancy=occupancy)
     if device.startswith("cuda"):

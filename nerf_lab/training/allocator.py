@@ -35,11 +35,8 @@ def keep_freed_memory(mmap_threshold_mb: int = GLIBC_MMAP_THRESHOLD_MAX_MB, trim
     if not 0 < mmap_threshold_mb <= GLIBC_MMAP_THRESHOLD_MAX_MB or trim_threshold_mb <= 0:
         raise ValueError(f"mmap_threshold_mb must be in 1..{GLIBC_MMAP_THRESHOLD_MAX_MB} and trim_threshold_mb > 0, "
                          f"got {mmap_threshold_mb}, {trim_threshold_mb}")
-    name = ctypes.util.find_library("c")
-    try:
-        libc = ctypes.CDLL(name or "libc.so.6")
-        mallopt = libc.mallopt
-    except (OSError, AttributeError):  # musl and other libcs without mallopt
+    mallopt = _libc_function("mallopt")
+    if mallopt is None:  # musl and other libcs without mallopt
         return False
     mallopt.argtypes, mallopt.restype = [ctypes.c_int, ctypes.c_int], ctypes.c_int
     trim = min(trim_threshold_mb * 2**20, 2**31 - 1)
@@ -47,17 +44,22 @@ def keep_freed_memory(mmap_threshold_mb: int = GLIBC_MMAP_THRESHOLD_MAX_MB, trim
 
 
 def return_freed_memory() -> bool:
-    """Hand the heap's free pages back to the OS now (glibc's ``malloc_trim(0)``): what :func:`keep_freed_memory`
-    keeps for training's next step is no use to the test pass that follows, which loads the LPIPS networks and
-    renders at other sizes (~130 MB). Returns whether memory was released: False off glibc, or with none free."""
-    if not sys.platform.startswith("linux"):
-        return False
-    try:
-        trim = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6").malloc_trim
-    except (OSError, AttributeError):
+    """Hand the heap's free pages back to the OS now (glibc's ``malloc_trim(0)``): the pages
+    :func:`keep_freed_memory` keeps between live blocks (``callbacks.freed_memory`` asks every 100 steps and
+    before the test pass). Returns whether memory was released: False off glibc, or with none free."""
+    trim = _libc_function("malloc_trim") if sys.platform.startswith("linux") else None
+    if trim is None:
         return False
     trim.argtypes, trim.restype = [ctypes.c_size_t], ctypes.c_int
     return bool(trim(0))
+
+
+def _libc_function(name: str):
+    """The C library's function ``name`` (a ctypes function), or None where the library or the name is missing."""
+    try:
+        return getattr(ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6"), name)
+    except (OSError, AttributeError):
+        return None
 
 
 #: Where oneDNN and PyTorch's oneDNN layer (ideep) read their caches' capacities from, once, at first use: oneDNN's

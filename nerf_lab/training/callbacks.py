@@ -16,6 +16,7 @@ import lightning.pytorch as pl
 import torch
 
 from nerf_lab.files import write_json
+from nerf_lab.training import allocator
 from nerf_lab.training.lightning_private import dump_checkpoint
 from nerf_lab.engine.losses import HuberLoss, SSIMLoss
 from nerf_lab.engine.metrics import psnr
@@ -364,34 +365,27 @@ def loss_hint(loss) -> str:
 class ReturnFreedMemory(pl.Callback):
     """Hand the heap's free pages back to the OS (``allocator.return_freed_memory``) every ``every_n_steps``
     training steps (None: never during training) and before the test pass's first view (its LPIPS networks
-    loaded: reading VGG's 59 MB of weights left ~50 MB more free in the heap).
+    loaded: loading VGG's raised RSS by 67 MB, 1 MB after a return).
 
     ``allocator: keep_freed_memory`` keeps freed blocks in the heap for the next step's reuse. With an occupancy
     grid the kept samples change in number at every step, blocks of ever new sizes land between live ones, and
     the heap's free pages stayed resident: the hash grid's RSS rose from 774 to 1,000 MB over 10 minutes on mic,
     621 MB of it heap; one return took it from 1,014 to 760 MB and training touched it all again within 40 s
-    (docs/performance.md: The hash grid, fourth round). Returned every 100 steps, the pages a step touches anew
-    are few, and each costs one page fault."""
+    (docs/performance.md: The hash grid, fourth round). Returned every 100 steps, training held 780-840 MB for
+    6.4 k page faults a second, and ran as fast as without (a 3-minute A/B)."""
 
     def __init__(self, every_n_steps: int | None = 100) -> None:
         if every_n_steps is not None and int(every_n_steps) < 1:
             raise ValueError(f"every_n_steps must be >= 1 or None, got {every_n_steps!r}")
         self.every_n_steps = None if every_n_steps is None else int(every_n_steps)
-        self.returns = 0
-
-    def _return(self) -> None:
-        from nerf_lab.training.allocator import return_freed_memory
-
-        return_freed_memory()
-        self.returns += 1
 
     def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
         if self.every_n_steps is not None and trainer.global_step % self.every_n_steps == 0:
-            self._return()
+            allocator.return_freed_memory()
 
     def on_test_batch_start(self, trainer, pl_module, batch, batch_idx, dataloader_idx=0) -> None:
-        if batch_idx == 0:  # training's kept pages and the LPIPS weights' conversion, before the test renders
-            self._return()
+        if batch_idx == 0:  # training's kept pages and the LPIPS weights' loading, before the test renders
+            allocator.return_freed_memory()
 
 
 class InterruptCheckpoint(pl.Callback):
